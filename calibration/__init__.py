@@ -1,0 +1,1 @@
+"""Offline gap calibration (installed as ``nmpc_gap.calibration``)."""

@@ -1,0 +1,1 @@
+"""Gymnasium environments of nmpc-gap (installed as ``nmpc_gap.envs``)."""

@@ -1,0 +1,85 @@
+"""Argument checks shared by the core: each error names the parameter and the value."""
+
+from __future__ import annotations
+
+import numbers
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "check_probability",
+    "check_positive_int",
+    "as_generator",
+    "check_costs",
+]
+
+
+def check_probability(
+    name: str, value: Any, *, low_open: bool = True, high_open: bool = False
+) -> float:
+    """Return ``value`` as a float in (0, 1] (or the interval the flags say), else raise."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    v = float(value)
+    lo = "(" if low_open else "["
+    hi = ")" if high_open else "]"
+    ok = np.isfinite(v) and (v > 0 if low_open else v >= 0) and (v < 1 if high_open else v <= 1)
+    if not ok:
+        raise ValueError(f"{name} must be in {lo}0, 1{hi}, got {value!r}")
+    return v
+
+
+def check_positive_int(name: str, value: Any, *, minimum: int = 1) -> int:
+    """Return ``value`` as an int >= ``minimum``; floats, bools and strings are refused."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an integer, got {value!r}")
+    v = int(value)
+    if v < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
+    return v
+
+
+def as_generator(rng: int | np.random.Generator | np.random.SeedSequence | None) -> np.random.Generator:
+    """numpy's ``default_rng`` with a clear error for anything else."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if rng is None or isinstance(rng, (numbers.Integral, np.random.SeedSequence)):
+        if isinstance(rng, bool):
+            raise TypeError(f"rng must be an int, a numpy Generator or None, got {rng!r}")
+        return np.random.default_rng(rng)
+    raise TypeError(f"rng must be an int, a numpy Generator or None, got {rng!r}")
+
+
+NAN_POLICIES = ("raise", "worst")
+
+
+def check_costs(
+    costs: Any, n: int, *, nan_policy: str = "raise", name: str = "cost"
+) -> np.ndarray:
+    """Validate what a vectorised cost returned for ``n`` inputs; return a float ``(n,)`` array.
+
+    ``nan_policy="raise"`` refuses NaN/inf with the count; ``"worst"`` replaces each of them by
+    the largest finite cost of the same call, so they are never the minimum and never create an
+    infinite variance.
+    """
+    if nan_policy not in NAN_POLICIES:
+        raise ValueError(f"nan_policy must be one of {NAN_POLICIES}, got {nan_policy!r}")
+    arr = np.asarray(costs, dtype=float)
+    if arr.shape != (n,):
+        raise ValueError(
+            f"{name} must return an array of shape ({n},) for {n} samples, got shape {arr.shape}"
+        )
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        if nan_policy == "raise":
+            raise ValueError(
+                f"{name} returned {int(bad.sum())} non-finite value(s) (NaN or inf) out of {n}; "
+                "fix the cost or pass nan_policy='worst' to treat them as the worst cost"
+            )
+        if bad.all():
+            raise ValueError(f"{name} returned no finite value among {n}; nan_policy='worst' "
+                             "needs at least one finite cost")
+        arr = arr.copy()
+        arr[bad] = arr[~bad].max()
+    return arr

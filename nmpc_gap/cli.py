@@ -1,0 +1,57 @@
+"""Command-line interface: ``nmpc-gap <command>`` (same as ``python -m nmpc_gap``).
+
+Each subcommand lives in ``nmpc_gap.commands.<name>`` and exposes ``register(subparsers)``,
+which adds its parser and sets ``func(args) -> int``. Registering is cheap: heavy imports
+(gymnasium, casadi, matplotlib) happen inside ``func``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from . import __version__
+
+SUBCOMMANDS = ("plan", "simulate", "calibrate", "validate", "reproduce", "bench")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="nmpc-gap",
+        description="Certified percentile optimisation and sampling-based NMPC "
+        "(Akella & Ames, Theorems 1-3).",
+    )
+    parser.add_argument("--version", action="version", version=f"nmpc-gap {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        try:
+            module = importlib.import_module(f"nmpc_gap.commands.{name}")
+        except ModuleNotFoundError as exc:  # a command whose module is not built yet
+            if exc.name != f"nmpc_gap.commands.{name}":
+                raise
+            continue
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "func", None) is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, TypeError, FileNotFoundError) as exc:
+        print(f"nmpc-gap {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"nmpc-gap {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
