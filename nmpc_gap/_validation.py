@@ -19,6 +19,8 @@ def check_probability(
     name: str, value: Any, *, low_open: bool = True, high_open: bool = False
 ) -> float:
     """Return ``value`` as a float in (0, 1] (or the interval the flags say), else raise."""
+    if type(value) is float and 0.0 < value < 1.0:  # fast path for the hot loop
+        return value
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise TypeError(f"{name} must be a real number, got {value!r}")
     v = float(value)
@@ -32,6 +34,8 @@ def check_probability(
 
 def check_positive_int(name: str, value: Any, *, minimum: int = 1) -> int:
     """Return ``value`` as an int >= ``minimum``; floats, bools and strings are refused."""
+    if type(value) is int and value >= minimum:  # fast path for the hot loop
+        return value
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise TypeError(f"{name} must be an integer, got {value!r}")
     v = int(value)
@@ -70,6 +74,9 @@ def check_costs(
         raise ValueError(
             f"{name} must return an array of shape ({n},) for {n} samples, got shape {arr.shape}"
         )
+    # a finite sum proves every term finite; only an inf/nan (or overflowing) sum needs a scan
+    if np.isfinite(np.add.reduce(arr)):
+        return arr
     bad = ~np.isfinite(arr)
     if bad.any():
         if nan_policy == "raise":

@@ -1,6 +1,10 @@
 """Benchmark cost functions of the paper's Table (benchmark data), vectorised, with their domains.
 
-Each :class:`BenchmarkFunction` carries its standard search domain (a :class:`Box`) and its known
+The names (Rastrigin, Ackley, Beale, Lévi N.13, Himmelblau) and domains follow the table of
+"Test functions for optimization" (Wikipedia), which is where the paper's names come from; in
+particular Ackley is searched on [-5, 5]^2, not the [-32.768, 32.768]^2 of other collections (on
+the wide domain the landscape is a near-flat plateau at ~20 and the best-10 % variance bound holds
+in only ~30 % of trials, against ~100 % reported by the paper). Each :class:`BenchmarkFunction` carries its standard search domain (a :class:`Box`) and its known
 global minimum, so the true optimality gap of any decision is ``f(x) - minimum``. Domains:
 
 ========== ======= ===================== ===================================
@@ -8,7 +12,7 @@ name       dim     domain                global minimum
 ========== ======= ===================== ===================================
 rastrigin2 2       [-5.12, 5.12]^2       0 at (0, 0)
 rastrigin10 10     [-5.12, 5.12]^10      0 at 0
-ackley     2       [-32.768, 32.768]^2   0 at (0, 0)
+ackley     2       [-5, 5]^2             0 at (0, 0)
 beale      2       [-4.5, 4.5]^2         0 at (3, 0.5)
 levi13     2       [-10, 10]^2           0 at (1, 1)
 himmelblau 2       [-5, 5]^2             0 at (3, 2) and three more points
@@ -106,7 +110,7 @@ BENCHMARKS: dict[str, BenchmarkFunction] = {
     for f in (
         BenchmarkFunction("rastrigin2", "R-2", rastrigin, _box(5.12), 0.0, (0.0, 0.0)),
         BenchmarkFunction("rastrigin10", "R-10", rastrigin, _box(5.12, 10), 0.0, (0.0,) * 10),
-        BenchmarkFunction("ackley", "Ack", ackley, _box(32.768), 0.0, (0.0, 0.0)),
+        BenchmarkFunction("ackley", "Ack", ackley, _box(5.0), 0.0, (0.0, 0.0)),
         BenchmarkFunction("beale", "Ble", beale, _box(4.5), 0.0, (3.0, 0.5)),
         BenchmarkFunction("levi13", "Levi", levi13, _box(10.0), 0.0, (1.0, 1.0)),
         BenchmarkFunction("himmelblau", "Himm", himmelblau, _box(5.0), 0.0, (3.0, 2.0)),

@@ -21,7 +21,7 @@ from .certificates import SerializableCertificate
 __all__ = ["RepeatedGapCertificate"]
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True)
 class RepeatedGapCertificate(SerializableCertificate):
     """Theorem 3: ``P[gap <= bound] >= 1 - epsilon`` with confidence ``confidence``.
 

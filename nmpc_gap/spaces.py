@@ -64,10 +64,15 @@ class Box:
             raise ValueError(f"low and high must be finite, got low={lo}, high={hi}")
         if np.any(lo >= hi):
             raise ValueError(f"low must be < high in every coordinate, got low={lo}, high={hi}")
-        lo.setflags(write=False)
-        hi.setflags(write=False)
+        width = hi - lo
+        for a in (lo, hi, width):
+            a.setflags(write=False)
         object.__setattr__(self, "low", lo)
         object.__setattr__(self, "high", hi)
+        object.__setattr__(self, "_width", width)
+        # a hypercube scales by scalars, which numpy does ~2x faster than a row broadcast
+        cube = bool(np.all(width == width[0]) and np.all(lo == lo[0]))
+        object.__setattr__(self, "_scale", (float(width[0]), float(lo[0])) if cube else None)
 
     @property
     def dim(self) -> int:
@@ -79,8 +84,14 @@ class Box:
 
     def sample(self, n: int, rng: Any = None) -> np.ndarray:
         n = check_positive_int("n", n, minimum=0)
-        g = as_generator(rng)
-        return self.low + (self.high - self.low) * g.random((n, self.dim))
+        out = as_generator(rng).random((n, self.low.shape[0]))
+        if self._scale is not None:
+            out *= self._scale[0]
+            out += self._scale[1]
+        else:
+            out *= self._width
+            out += self.low
+        return out
 
     def contains(self, x: Any) -> np.ndarray:
         X = _as_rows(x, self.dim)

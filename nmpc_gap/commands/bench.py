@@ -1,0 +1,38 @@
+"""``nmpc-gap bench {core, mpc, calibration}``: speed measurements for BENCHMARKS.md."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+from pathlib import Path
+
+TARGETS = {
+    "core": "nmpc_gap.bench_core",
+    "mpc": "nmpc_gap.bench_mpc",
+    "calibration": "nmpc_gap.calibration.bench",
+}
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("bench", help="speed benchmarks (not tests); prints Markdown",
+                       description="Run a speed benchmark and print a Markdown table of medians "
+                       "and ratios, as recorded in BENCHMARKS.md.")
+    p.add_argument("target", choices=sorted(TARGETS), help="what to time")
+    p.add_argument("--json", type=Path, default=None, help="also write the numbers as JSON")
+    p.add_argument("--quick", action="store_true", help="fewer repeats (smoke test)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        module = importlib.import_module(TARGETS[args.target])
+    except ModuleNotFoundError as exc:
+        raise ValueError(f"bench target {args.target!r} is not available: {exc}") from exc
+    res = module.run(**({"quick": True} if args.quick and args.target != "core" else {})) \
+        if args.target != "core" else module.run(**({"repeats": 200, "batch_repeats": 6}
+                                                    if args.quick else {}))
+    print(module.report(res))
+    if args.json is not None:
+        args.json.write_text(json.dumps(res, indent=2) + "\n")
+    return 0

@@ -1,0 +1,41 @@
+import subprocess
+import sys
+
+import pytest
+
+from nmpc_gap.cli import main
+
+
+def test_plan_sample_size(capsys):
+    assert main(["plan", "--epsilon", "0.01", "--confidence", "0.99"]) == 0
+    assert "samples needed: 459" in capsys.readouterr().out
+
+
+def test_plan_with_samples(capsys):
+    assert main(["plan", "--samples", "300", "--epsilon", "0.01", "--confidence", "0.95"]) == 0
+    out = capsys.readouterr().out
+    assert "0.950959" in out and "epsilon certified by 300 samples" in out
+
+
+def test_plan_bad_input_exit_code(capsys):
+    assert main(["plan", "--epsilon", "1.5", "--confidence", "0.9"]) == 2
+    assert "epsilon must be in (0, 1], got 1.5" in capsys.readouterr().err
+    assert main(["plan"]) == 2
+
+
+def test_no_command_prints_help(capsys):
+    assert main([]) == 2
+    assert "COMMAND" in capsys.readouterr().out
+
+
+def test_python_dash_m():
+    out = subprocess.run([sys.executable, "-m", "nmpc_gap", "plan", "--epsilon", "0.1083",
+                          "--confidence", "0.999"], capture_output=True, text=True, check=True)
+    assert "samples needed: 61" in out.stdout
+
+
+@pytest.mark.parametrize("flag", ["--version"])
+def test_version(flag, capsys):
+    with pytest.raises(SystemExit):
+        main([flag])
+    assert "nmpc-gap" in capsys.readouterr().out
