@@ -44,7 +44,9 @@ def check_positive_int(name: str, value: Any, *, minimum: int = 1) -> int:
     return v
 
 
-def as_generator(rng: int | np.random.Generator | np.random.SeedSequence | None) -> np.random.Generator:
+def as_generator(
+    rng: int | np.random.Generator | np.random.SeedSequence | None,
+) -> np.random.Generator:
     """numpy's ``default_rng`` with a clear error for anything else."""
     if isinstance(rng, np.random.Generator):
         return rng
@@ -58,9 +60,7 @@ def as_generator(rng: int | np.random.Generator | np.random.SeedSequence | None)
 NAN_POLICIES = ("raise", "worst")
 
 
-def check_costs(
-    costs: Any, n: int, *, nan_policy: str = "raise", name: str = "cost"
-) -> np.ndarray:
+def check_costs(costs: Any, n: int, *, nan_policy: str = "raise", name: str = "cost") -> np.ndarray:
     """Validate what a vectorised cost returned for ``n`` inputs; return a float ``(n,)`` array.
 
     ``nan_policy="raise"`` refuses NaN/inf with the count; ``"worst"`` replaces each of them by
@@ -85,8 +85,10 @@ def check_costs(
                 "fix the cost or pass nan_policy='worst' to treat them as the worst cost"
             )
         if bad.all():
-            raise ValueError(f"{name} returned no finite value among {n}; nan_policy='worst' "
-                             "needs at least one finite cost")
+            raise ValueError(
+                f"{name} returned no finite value among {n}; nan_policy='worst' "
+                "needs at least one finite cost"
+            )
         arr = arr.copy()
         arr[bad] = arr[~bad].max()
     return arr

@@ -20,8 +20,9 @@ from .percentile import percentile_minimize, percentile_minimize_batch
 PAPER_MS_PER_TRIAL = 5.18
 
 
-def run(*, repeats: int = 2000, batch_trials: int = 1000, batch_repeats: int = 30,
-        seed: int = 0) -> dict[str, Any]:
+def run(
+    *, repeats: int = 2000, batch_trials: int = 1000, batch_repeats: int = 30, seed: int = 0
+) -> dict[str, Any]:
     """Measure single-call and batched trials against their cost-evaluation floor."""
     f = get_benchmark("rastrigin2")
     cost, space = f.cost, f.space
@@ -85,17 +86,38 @@ def run(*, repeats: int = 2000, batch_trials: int = 1000, batch_repeats: int = 3
 def report(res: dict[str, Any]) -> str:
     """Markdown summary of :func:`run`."""
     rows = [
-        ["single call", f"{res['single_trial_ms'] * 1e3:.1f} us", f"{res['single_evals_ms'] * 1e3:.1f} us",
-         f"{res['single_ratio']:.2f}x", "<= 1.5x", f"{res['speedup_single_vs_paper']:.0f}x"],
-        [f"batched ({res['batch_trials']} trials/call)", f"{res['batched_trial_ms'] * 1e3:.1f} us",
-         f"{res['batched_evals_ms'] * 1e3:.1f} us", f"{res['batched_ratio']:.2f}x", "<= 1.2x",
-         f"{res['speedup_batched_vs_paper']:.0f}x"],
+        [
+            "single call",
+            f"{res['single_trial_ms'] * 1e3:.1f} us",
+            f"{res['single_evals_ms'] * 1e3:.1f} us",
+            f"{res['single_ratio']:.2f}x",
+            "<= 1.5x",
+            f"{res['speedup_single_vs_paper']:.0f}x",
+        ],
+        [
+            f"batched ({res['batch_trials']} trials/call)",
+            f"{res['batched_trial_ms'] * 1e3:.1f} us",
+            f"{res['batched_evals_ms'] * 1e3:.1f} us",
+            f"{res['batched_ratio']:.2f}x",
+            "<= 1.2x",
+            f"{res['speedup_batched_vs_paper']:.0f}x",
+        ],
     ]
     m = res["machine"]
     return (
         "One trial of the benchmark-table procedure, 2-D Rastrigin, N_p = N_v = 300, best-10 % "
         "subset (medians).\n\n"
-        + markdown_table(["mode", "trial", "its 2 cost evaluations", "ratio", "target",
-                          "speed-up vs paper's 5.18 ms"], rows)
-        + f"\n\nMachine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}.\n"
+        + markdown_table(
+            [
+                "mode",
+                "trial",
+                "its 2 cost evaluations",
+                "ratio",
+                "target",
+                "speed-up vs paper's 5.18 ms",
+            ],
+            rows,
+        )
+        + f"\n\nMachine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, "
+        f"numpy {m['numpy']}.\n"
     )

@@ -12,8 +12,9 @@ import numpy as np
 __all__ = ["time_call", "machine_info", "markdown_table"]
 
 
-def time_call(fn: Callable[[], object], *, repeats: int = 200, inner: int = 1,
-              warmup: int = 5) -> np.ndarray:
+def time_call(
+    fn: Callable[[], object], *, repeats: int = 200, inner: int = 1, warmup: int = 5
+) -> np.ndarray:
     """Wall-clock seconds per call of ``fn`` (``repeats`` samples, each the mean of ``inner``)."""
     for _ in range(warmup):
         fn()

@@ -102,7 +102,9 @@ class SerializableCertificate:
             if tag.startswith("float") and value in ("inf", "-inf"):
                 continue
             if isinstance(value, bool) and tag.rstrip("?") in ("float", "int"):
-                raise CertificateError(f"{cls.__name__}: field {name!r} must be {tag}, got {value!r}")
+                raise CertificateError(
+                    f"{cls.__name__}: field {name!r} must be {tag}, got {value!r}"
+                )
             if not isinstance(value, allowed):
                 raise CertificateError(
                     f"{cls.__name__}: field {name!r} must be {tag}, got {type(value).__name__} "

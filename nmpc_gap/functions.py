@@ -4,7 +4,9 @@ The names (Rastrigin, Ackley, Beale, Lévi N.13, Himmelblau) and domains follow 
 "Test functions for optimization" (Wikipedia), which is where the paper's names come from; in
 particular Ackley is searched on [-5, 5]^2, not the [-32.768, 32.768]^2 of other collections (on
 the wide domain the landscape is a near-flat plateau at ~20 and the best-10 % variance bound holds
-in only ~30 % of trials, against ~100 % reported by the paper). Each :class:`BenchmarkFunction` carries its standard search domain (a :class:`Box`) and its known
+in only ~30 % of trials, against ~100 % reported by the paper).
+
+Each :class:`BenchmarkFunction` carries its standard search domain (a :class:`Box`) and its known
 global minimum, so the true optimality gap of any decision is ``f(x) - minimum``. Domains:
 
 ========== ======= ===================== ===================================

@@ -68,11 +68,14 @@ class RepeatedGapCertificate(SerializableCertificate):
             raise ValueError(f"gaps must be a non-empty 1-D array, got shape {g.shape}")
         bad = ~np.isfinite(g)
         if bad.any():
-            raise ValueError(f"gaps contain {int(bad.sum())} non-finite value(s); a missing gap "
-                             "cannot be certified")
+            raise ValueError(
+                f"gaps contain {int(bad.sum())} non-finite value(s); a missing gap "
+                "cannot be certified"
+            )
         if (g < 0).any():
-            raise ValueError(f"gaps must be >= 0, got {int((g < 0).sum())} negative value(s), "
-                             f"min {g.min():.3g}")
+            raise ValueError(
+                f"gaps must be >= 0, got {int((g < 0).sum())} negative value(s), min {g.min():.3g}"
+            )
         eps = check_probability("epsilon", epsilon)
         r = check_positive_int("rank", rank)
         if r > g.size:

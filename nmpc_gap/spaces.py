@@ -148,7 +148,15 @@ class Annulus:
                     f"bounds {box.low.tolist()}..{box.high.tolist()} do not overlap the annulus "
                     f"around {c.tolist()} with radii [{r_min}, {r_max}]"
                 )
+            # a box that contains the whole disc clips nothing: sample without rejection
+            if np.all(c - r_max >= box.low) and np.all(c + r_max <= box.high):
+                b_active = False
+            else:
+                b_active = True
             b = (box.low, box.high)
+        else:
+            b_active = False
+        object.__setattr__(self, "_clipped", b_active)
         object.__setattr__(self, "center", c)
         object.__setattr__(self, "r_min", r_min)
         object.__setattr__(self, "r_max", r_max)
@@ -160,20 +168,26 @@ class Annulus:
 
     def _sample_ring(self, n: int, g: np.random.Generator) -> np.ndarray:
         # inverse CDF of the radius for uniform area: r^2 uniform in [r_min^2, r_max^2]
-        u = g.random((n, 2))
-        r = np.sqrt(self.r_min**2 + u[:, 0] * (self.r_max**2 - self.r_min**2))
-        t = 2.0 * math.pi * u[:, 1]
+        u = g.random((2, n))
+        r, t = u
+        r *= self.r_max**2 - self.r_min**2
+        r += self.r_min**2
+        np.sqrt(r, out=r)
+        t *= 2.0 * math.pi
         out = np.empty((n, 2))
-        np.cos(t, out=out[:, 0])
-        np.sin(t, out=out[:, 1])
-        out *= r[:, None]
-        out += self.center
+        x, y = out[:, 0], out[:, 1]
+        np.cos(t, out=x)
+        np.sin(t, out=y)
+        x *= r
+        y *= r
+        x += self.center[0]
+        y += self.center[1]
         return out
 
     def sample(self, n: int, rng: Any = None) -> np.ndarray:
         n = check_positive_int("n", n, minimum=0)
         g = as_generator(rng)
-        if self.bounds is None:
+        if not self._clipped:
             return self._sample_ring(n, g)
         lo, hi = self.bounds
         out = np.empty((n, 2))
@@ -204,7 +218,11 @@ class Annulus:
         return ok
 
     def __repr__(self) -> str:
-        b = "" if self.bounds is None else f", bounds=({self.bounds[0].tolist()}, {self.bounds[1].tolist()})"
+        b = (
+            ""
+            if self.bounds is None
+            else f", bounds=({self.bounds[0].tolist()}, {self.bounds[1].tolist()})"
+        )
         return f"Annulus(center={self.center.tolist()}, r_min={self.r_min}, r_max={self.r_max}{b})"
 
 
@@ -229,7 +247,9 @@ class Permutations:
         if self.fixed_first is not None:
             check_positive_int("fixed_first", self.fixed_first, minimum=0)
             if self.fixed_first >= self.n:
-                raise ValueError(f"fixed_first must be in [0, {self.n - 1}], got {self.fixed_first}")
+                raise ValueError(
+                    f"fixed_first must be in [0, {self.n - 1}], got {self.fixed_first}"
+                )
 
     @property
     def dim(self) -> int:
@@ -280,7 +300,9 @@ class Finite:
         if v.ndim == 1:
             v = v[:, None]
         if v.ndim != 2 or v.shape[0] == 0:
-            raise ValueError(f"values must be a non-empty (m,) or (m, dim) array, got shape {v.shape}")
+            raise ValueError(
+                f"values must be a non-empty (m,) or (m, dim) array, got shape {v.shape}"
+            )
         v = v.copy()
         v.setflags(write=False)
         object.__setattr__(self, "values", v)

@@ -6,7 +6,9 @@ import pytest
 from scipy import stats
 
 
-def coverage_consistent(successes: int, trials: int, nominal: float, *, alpha: float = 1e-3) -> bool:
+def coverage_consistent(
+    successes: int, trials: int, nominal: float, *, alpha: float = 1e-3
+) -> bool:
     """True unless the observed coverage is significantly below ``nominal``.
 
     One-sided exact binomial test of H0: coverage >= nominal; rejects (returns False) when

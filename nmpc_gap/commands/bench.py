@@ -15,9 +15,12 @@ TARGETS = {
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="speed benchmarks (not tests); prints Markdown",
-                       description="Run a speed benchmark and print a Markdown table of medians "
-                       "and ratios, as recorded in BENCHMARKS.md.")
+    p = sub.add_parser(
+        "bench",
+        help="speed benchmarks (not tests); prints Markdown",
+        description="Run a speed benchmark and print a Markdown table of medians "
+        "and ratios, as recorded in BENCHMARKS.md.",
+    )
     p.add_argument("target", choices=sorted(TARGETS), help="what to time")
     p.add_argument("--json", type=Path, default=None, help="also write the numbers as JSON")
     p.add_argument("--quick", action="store_true", help="fewer repeats (smoke test)")
@@ -29,9 +32,11 @@ def run(args: argparse.Namespace) -> int:
         module = importlib.import_module(TARGETS[args.target])
     except ModuleNotFoundError as exc:
         raise ValueError(f"bench target {args.target!r} is not available: {exc}") from exc
-    res = module.run(**({"quick": True} if args.quick and args.target != "core" else {})) \
-        if args.target != "core" else module.run(**({"repeats": 200, "batch_repeats": 6}
-                                                    if args.quick else {}))
+    res = (
+        module.run(**({"quick": True} if args.quick and args.target != "core" else {}))
+        if args.target != "core"
+        else module.run(**({"repeats": 200, "batch_repeats": 6} if args.quick else {}))
+    )
     print(module.report(res))
     if args.json is not None:
         args.json.write_text(json.dumps(res, indent=2) + "\n")

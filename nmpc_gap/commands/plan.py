@@ -18,8 +18,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epsilon", type=float, default=None, help="percentile level, in (0, 1]")
     p.add_argument("--confidence", type=float, default=None, help="confidence, in (0, 1)")
     p.add_argument("--samples", type=int, default=None, help="number of samples N")
-    p.add_argument("--rank", type=int, default=1,
-                   help="use the r-th best/largest sample (order statistic); 1 = the extreme")
+    p.add_argument(
+        "--rank",
+        type=int,
+        default=1,
+        help="use the r-th best/largest sample (order statistic); 1 = the extreme",
+    )
     p.set_defaults(func=run)
 
 
@@ -29,15 +33,21 @@ def run(args: argparse.Namespace) -> int:
         if args.epsilon is None or args.confidence is None:
             raise ValueError("plan needs --epsilon and --confidence, or --samples")
         n = samples_needed(args.epsilon, args.confidence, rank=r)
-        print(f"samples needed: {n}  (epsilon={args.epsilon}, confidence={args.confidence}, "
-              f"achieved confidence={confidence(n, args.epsilon, rank=r):.6f})")
+        print(
+            f"samples needed: {n}  (epsilon={args.epsilon}, confidence={args.confidence}, "
+            f"achieved confidence={confidence(n, args.epsilon, rank=r):.6f})"
+        )
         return 0
     if args.epsilon is None and args.confidence is None:
         raise ValueError("plan --samples needs --epsilon and/or --confidence")
     if args.epsilon is not None:
-        print(f"confidence with {args.samples} samples at epsilon={args.epsilon}: "
-              f"{confidence(args.samples, args.epsilon, rank=r):.6f}")
+        print(
+            f"confidence with {args.samples} samples at epsilon={args.epsilon}: "
+            f"{confidence(args.samples, args.epsilon, rank=r):.6f}"
+        )
     if args.confidence is not None:
-        print(f"epsilon certified by {args.samples} samples at confidence={args.confidence}: "
-              f"{epsilon_for(args.samples, args.confidence, rank=r):.6g}")
+        print(
+            f"epsilon certified by {args.samples} samples at confidence={args.confidence}: "
+            f"{epsilon_for(args.samples, args.confidence, rank=r):.6g}"
+        )
     return 0

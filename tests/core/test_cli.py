@@ -29,8 +29,12 @@ def test_no_command_prints_help(capsys):
 
 
 def test_python_dash_m():
-    out = subprocess.run([sys.executable, "-m", "nmpc_gap", "plan", "--epsilon", "0.1083",
-                          "--confidence", "0.999"], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "nmpc_gap", "plan", "--epsilon", "0.1083", "--confidence", "0.999"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert "samples needed: 61" in out.stdout
 
 

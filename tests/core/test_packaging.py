@@ -10,8 +10,9 @@ HEAVY = ("gymnasium", "casadi", "matplotlib")
 
 
 def _run(code: str, cwd: Path, env: dict | None = None) -> str:
-    return subprocess.run([sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True,
-                          text=True, check=True).stdout
+    return subprocess.run(
+        [sys.executable, "-c", code], cwd=cwd, env=env, capture_output=True, text=True, check=True
+    ).stdout
 
 
 def test_core_import_is_light(tmp_path):
@@ -27,15 +28,28 @@ def test_plain_install_imports_all_three_packages(tmp_path):
     """`pip install .` (not editable) ships nmpc_gap, nmpc_gap.envs, nmpc_gap.calibration."""
     target = tmp_path / "site"
     subprocess.run(
-        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-build-isolation",
-         "--target", str(target), str(REPO)],
-        check=True, capture_output=True, text=True,
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--no-deps",
+            "--no-build-isolation",
+            "--target",
+            str(target),
+            str(REPO),
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
     )
     env = dict(os.environ, PYTHONPATH=str(target))
     code = (
         "import nmpc_gap, nmpc_gap.envs, nmpc_gap.calibration, pathlib\n"
         "p = pathlib.Path(nmpc_gap.__file__).parent\n"
-        "print(p, (p / 'py.typed').exists(), pathlib.Path(nmpc_gap.envs.__file__).parent.parent == p)\n"
+        "envs_parent = pathlib.Path(nmpc_gap.envs.__file__).parent.parent\n"
+        "print(p, (p / 'py.typed').exists(), envs_parent == p)\n"
         "import importlib.util as u\n"
         "print(u.find_spec('envs') is None, u.find_spec('calibration') is None)\n"
     )

@@ -3,7 +3,14 @@
 import numpy as np
 import pytest
 
-from nmpc_gap import Box, Finite, confidence, percentile_minimize, percentile_minimize_batch, samples_needed
+from nmpc_gap import (
+    Box,
+    Finite,
+    confidence,
+    percentile_minimize,
+    percentile_minimize_batch,
+    samples_needed,
+)
 
 
 def _disc_cdf(t):
@@ -65,7 +72,9 @@ def test_cost_shape_and_nan_errors():
     with pytest.raises(ValueError, match=r"shape \(10,\)"):
         percentile_minimize(lambda X: X, space, 10, rng=0)
     with pytest.raises(ValueError, match="3 non-finite value"):
-        percentile_minimize(lambda X: np.where(np.arange(10) < 3, np.nan, X[:, 0]), space, 10, rng=0)
+        percentile_minimize(
+            lambda X: np.where(np.arange(10) < 3, np.nan, X[:, 0]), space, 10, rng=0
+        )
     res = percentile_minimize(
         lambda X: np.where(np.arange(10) < 3, np.nan, X[:, 0]), space, 10, rng=0, nan_policy="worst"
     )

@@ -68,5 +68,7 @@ def test_epsilon_round_trip(n, conf):
     ],
 )
 def test_bad_input_names_parameter(call, message):
-    with pytest.raises((ValueError, TypeError), match=message.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(
+        (ValueError, TypeError), match=message.replace("(", r"\(").replace(")", r"\)")
+    ):
         call()

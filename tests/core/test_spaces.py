@@ -28,8 +28,11 @@ def test_box_cube_fast_path_matches_general():
 
 @pytest.mark.parametrize(
     ("low", "high", "message"),
-    [([0, 0], [1, 0], "low must be < high"), ([0], [1, 2], "same shape"),
-     ([0, np.nan], [1, 1], "finite")],
+    [
+        ([0, 0], [1, 0], "low must be < high"),
+        ([0], [1, 2], "same shape"),
+        ([0, np.nan], [1, 1], "finite"),
+    ],
 )
 def test_box_errors(low, high, message):
     with pytest.raises(ValueError, match=message):
@@ -62,10 +65,12 @@ def test_annulus_intersected_with_box_is_uniform_on_intersection():
 
 @pytest.mark.parametrize(
     ("args", "message"),
-    [(([0, 0], -0.1, 1.0), "r_min must be finite and >= 0"),
-     (([0, 0], 0.5, 0.2), "r_min must be <= r_max"),
-     (([0, 0, 0], 0.1, 0.2), "center must be"),
-     (([0, 0], 0.0, 0.0), "r_max must be finite and > 0")],
+    [
+        (([0, 0], -0.1, 1.0), "r_min must be finite and >= 0"),
+        (([0, 0], 0.5, 0.2), "r_min must be <= r_max"),
+        (([0, 0, 0], 0.1, 0.2), "center must be"),
+        (([0, 0], 0.0, 0.0), "r_max must be finite and > 0"),
+    ],
 )
 def test_annulus_errors(args, message):
     with pytest.raises(ValueError, match=message):
