@@ -71,36 +71,50 @@ def subset_costs(
 
 
 def variance(values: np.ndarray, sorted_subset: np.ndarray) -> np.ndarray:
-    """Eq. (variance): ``min_j |values_i - D_j|`` by binary search in the sorted subset costs."""
-    d = sorted_subset
-    k = d.shape[0]
+    """Eq. (variance): ``min_j |values_i - D_j|`` by binary search in the sorted subset costs.
+
+    ``sorted_subset`` must be sorted ascending (as :func:`subset_costs` returns it). Costs are
+    padded with -inf/+inf so each value lies between two neighbours ``lo <= v <= hi`` and the
+    nearest is ``min(v - lo, hi - v)``: ``O((N_v + |D|) log |D|)``, no ``N_v x |D|`` matrix.
+    """
+    d = np.concatenate(([-np.inf], sorted_subset, [np.inf]))
     pos = np.searchsorted(d, values)
-    hi = np.minimum(pos, k - 1)
-    lo = np.maximum(pos - 1, 0)
-    return np.minimum(np.abs(values - d[hi]), np.abs(values - d[lo]))
+    above = d[pos]
+    above -= values
+    pos -= 1
+    below = values - d[pos]
+    return np.minimum(above, below, out=above)
 
 
 def _variance_rows(values: np.ndarray, sorted_subset: np.ndarray) -> np.ndarray:
     """Row-wise :func:`variance` for ``values`` (T, N_v) against ``sorted_subset`` (T, k).
 
-    One ``searchsorted`` over all rows at once: each row is shifted by a multiple of the global
-    span so the rows stay in separate, sorted blocks; the three neighbours of the insertion point
-    are checked on the original (unshifted) values, which absorbs rounding in the shifted keys.
+    A value outside ``[min D, max D]`` of its row is nearest to an end of ``D``, which needs no
+    search; only the values inside (about ``subset`` of them for the "best" rule) are located
+    with one ``searchsorted`` over all rows, the rows shifted into disjoint, sorted blocks. The
+    neighbours around each insertion point are re-checked on the unshifted costs, so the shift's
+    rounding (relative 1e-16 of the shifted magnitude) cannot pick a wrong neighbour by more
+    than that rounding.
     """
     t, k = sorted_subset.shape
-    lo_all = min(values.min(), sorted_subset.min())
-    span = max(values.max(), sorted_subset.max()) - lo_all + 1.0
-    shift = (np.arange(t) * (2.0 * span))[:, None]
-    keys = (sorted_subset - lo_all + shift).ravel()
-    pos = np.searchsorted(keys, (values - lo_all + shift).ravel()).reshape(values.shape)
-    base = (np.arange(t) * k)[:, None]
-    pos_in_row = np.clip(pos - base, 0, k)
-    flat_d = sorted_subset.ravel()
-    best = np.full(values.shape, np.inf)
-    for off in (-1, 0, 1):
-        j = np.clip(pos_in_row + off, 0, k - 1) + base
-        np.minimum(best, np.abs(values - flat_d[j]), out=best)
-    return best
+    dmin = sorted_subset[:, :1]
+    dmax = sorted_subset[:, -1:]
+    out = np.maximum(values - dmax, dmin - values)  # exact outside, negative strictly inside
+    rows, cols = np.nonzero(out < 0)
+    if rows.size:
+        width = float((dmax - dmin).max()) + 1.0
+        base = np.arange(t) * width
+        keys = (sorted_subset - dmin + base[:, None]).ravel()
+        v = values[rows, cols]
+        pos = np.searchsorted(keys, v - dmin[rows, 0] + base[rows])
+        first = rows * k
+        flat = sorted_subset.ravel()
+        best = np.full(v.shape, np.inf)
+        for off in (-2, -1, 0, 1):
+            j = np.clip(pos + off, first, first + k - 1)
+            np.minimum(best, np.abs(v - flat[j]), out=best)
+        out[rows, cols] = best
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,6 +140,14 @@ class GapCertificate(SerializableCertificate):
         ``N_p`` of the percentile run that produced ``I_1``.
     samples, variances : ndarray or None
         ``I_2``: the verification decisions and their variances (not stored in JSON by default).
+    p_hat, p_lower : float or None
+        Only with ``bound_gap(..., reference_value=J*)``: held-out estimate of ``p`` (eq.
+        min_prob) and its one-sided Clopper-Pearson lower bound at ``p_confidence`` (see
+        :mod:`nmpc_gap.fairness`); ``epsilon < p_lower`` supports Assumption fairness.
+    p_confidence, reference_value : float or None
+        Level of ``p_lower`` and the reference optimum used for the estimate.
+    fairness_samples : int or None
+        Number of held-out samples behind ``p_hat`` (separate from the ``N_v`` samples).
     """
 
     bound: float
@@ -139,6 +161,11 @@ class GapCertificate(SerializableCertificate):
     n_percentile_samples: int
     samples: np.ndarray | None = None
     variances: np.ndarray | None = None
+    p_hat: float | None = None
+    p_lower: float | None = None
+    p_confidence: float | None = None
+    reference_value: float | None = None
+    fairness_samples: int | None = None
 
     KIND: ClassVar[str] = "nmpc_gap.GapCertificate"
     SCHEMA_VERSION: ClassVar[int] = 1
@@ -152,7 +179,18 @@ class GapCertificate(SerializableCertificate):
         "subset_fraction": "float",
         "solution_cost": "float",
         "n_percentile_samples": "int",
+        "p_hat": "float?",
+        "p_lower": "float?",
+        "p_confidence": "float?",
+        "reference_value": "float?",
+        "fairness_samples": "int?",
     }
+    @property
+    def fairness_supported(self) -> bool | None:
+        """``epsilon < p_lower`` if a fairness estimate was made, else None."""
+        if self.p_lower is None:
+            return None
+        return bool(self.epsilon < self.p_lower)
 
     @property
     def optimum_lower_bound(self) -> float:
@@ -166,7 +204,11 @@ class GapCertificate(SerializableCertificate):
 
 @dataclass(frozen=True, eq=False)
 class GapBatch:
-    """Row-wise :func:`bound_gap` results for a :class:`PercentileBatch`."""
+    """Row-wise :func:`bound_gap` results for a :class:`PercentileBatch`.
+
+    ``subsets`` (T, |D|) holds each trial's sorted subset costs ``D``, so diagnostics (e.g. a
+    fairness estimate of ``p`` for the same ``D``) need not rebuild it.
+    """
 
     bounds: np.ndarray
     epsilon: float
@@ -175,6 +217,7 @@ class GapBatch:
     subset_size: int
     subset_rule: str
     variances: np.ndarray
+    subsets: np.ndarray
 
     def __len__(self) -> int:
         return int(self.bounds.shape[0])
@@ -201,6 +244,9 @@ def bound_gap(
     epsilon: float = 0.01,
     rng: int | np.random.Generator | None = None,
     nan_policy: str = "raise",
+    reference_value: float | None = None,
+    fairness_samples: int | None = None,
+    fairness_confidence: float | None = None,
 ) -> GapCertificate:
     """Bound the optimality gap of ``result`` by Theorem 2 (eqs. variance, prob_bound_gap).
 
@@ -225,6 +271,17 @@ def bound_gap(
         Assumed lower bound on ``p`` (eq. min_prob); the paper uses 0.01.
     rng : int, Generator or None
     nan_policy : {"raise", "worst"}
+    reference_value : float, optional
+        A known optimum ``J*`` (calibration, TSP enumeration, benchmark function). When given,
+        ``p`` (eq. min_prob) for this run's ``D`` is estimated on ``fairness_samples`` held-out
+        uniform samples, drawn after and separately from the ``N_v`` verification samples (so
+        the bound itself is the same as without it); ``p_hat``/``p_lower`` are stored on the
+        certificate and :class:`nmpc_gap.fairness.FairnessWarning` is issued when
+        ``epsilon >= p_lower`` (see :mod:`nmpc_gap.fairness`).
+    fairness_samples : int, optional
+        Held-out samples for that estimate (default: ``n_samples``).
+    fairness_confidence : float in (0, 1), optional
+        Level of the one-sided Clopper-Pearson bound ``p_lower`` (default 0.95).
 
     Returns
     -------
@@ -234,11 +291,29 @@ def bound_gap(
     subset, epsilon, n_v = _check_common(subset, subset_rule, epsilon, n_samples)
     if not isinstance(result, PercentileResult):
         raise TypeError(f"result must be a PercentileResult, got {type(result).__name__}")
+    if reference_value is not None:
+        from . import fairness
+
+        true_gap = fairness._check_gap(result.cost, reference_value)
+        n_f = n_v if fairness_samples is None else check_positive_int(
+            "fairness_samples", fairness_samples)
+        f_conf = 0.95 if fairness_confidence is None else check_probability(
+            "fairness_confidence", fairness_confidence, high_open=True)
+    elif fairness_samples is not None or fairness_confidence is not None:
+        raise ValueError("fairness_samples and fairness_confidence need reference_value "
+                         f"(the optimum J*), got reference_value={reference_value!r}")
     g = as_generator(rng)
     d = subset_costs(result.costs, subset, subset_rule, g)
     samples = space.sample(n_v, g)
     values = check_costs(cost(samples), n_v, nan_policy=nan_policy)
     v = variance(values, d)
+    extra: dict[str, Any] = {}
+    if reference_value is not None:
+        est = fairness._estimate_from_subset(cost, space, d, true_gap, float(reference_value),
+                                             n_f, f_conf, g, subset_rule, nan_policy)
+        extra = {"p_hat": est.p_hat, "p_lower": est.p_lower, "p_confidence": f_conf,
+                 "reference_value": float(reference_value), "fairness_samples": n_f}
+        est.check(epsilon, stacklevel=3)
     return GapCertificate(
         bound=float(v.max()),
         epsilon=epsilon,
@@ -251,6 +326,7 @@ def bound_gap(
         n_percentile_samples=result.n_samples,
         samples=samples,
         variances=v,
+        **extra,
     )
 
 
@@ -282,4 +358,5 @@ def bound_gap_batch(
         subset_size=int(d.shape[1]),
         subset_rule=subset_rule,
         variances=v,
+        subsets=d,
     )

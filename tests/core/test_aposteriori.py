@@ -1,0 +1,103 @@
+"""A-posteriori percentile certificate of an arbitrary candidate (Clopper-Pearson on k of N)."""
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from nmpc_gap import Box, CertificateError, Finite, epsilon_for, percentile_minimize
+from nmpc_gap.aposteriori import SolutionCertificate, certify_solution, percentile_lower_bound
+from nmpc_gap.functions import get_benchmark
+
+
+def first_coordinate(X):
+    return np.asarray(X, dtype=float)[:, 0]
+
+
+def test_percentile_formula():
+    for k, n in [(0, 10), (3, 100), (50, 100), (99, 100)]:
+        assert percentile_lower_bound(k, n, 0.95) == pytest.approx(
+            1 - stats.beta.ppf(0.95, k + 1, n - k), rel=1e-12)
+    assert percentile_lower_bound(100, 100, 0.95) == 0.0
+    # k = 0 is Theorem 1 (eq. percent_opt): epsilon = 1 - (1 - confidence)^(1/N)
+    for n in (1, 59, 299, 5000):
+        assert 1 - percentile_lower_bound(0, n, 0.99) == pytest.approx(epsilon_for(n, 0.99))
+
+
+def test_confidence_at_is_consistent():
+    cert = certify_solution(first_coordinate, Box([0], [1]), [0.2], 400, confidence=0.9, rng=0)
+    assert cert.confidence_at(cert.epsilon) == pytest.approx(0.9, abs=1e-9)
+    assert cert.confidence_at(min(1.0, cert.epsilon + 0.05)) > 0.9
+    assert cert.fraction_better == cert.n_better / 400
+    assert 0.1 < cert.fraction_better < 0.3
+
+
+@pytest.mark.parametrize(("true_fraction", "n", "conf"), [(0.3, 100, 0.95), (0.01, 300, 0.9),
+                                                         (0.05, 50, 0.99)])
+def test_coverage_continuous(true_fraction, n, conf, coverage_check):
+    """J(x) = x_0 on [0, 1]^2: the fraction strictly better than x is x_0 exactly."""
+    space = Box([0, 0], [1, 1])
+    g = np.random.default_rng(int(true_fraction * 1000) + n)
+    trials = 1500
+    hits = 0
+    for _ in range(trials):
+        c = certify_solution(first_coordinate, space, [true_fraction, 0.5], n, confidence=conf,
+                             rng=g)
+        hits += c.epsilon >= true_fraction
+    assert coverage_check(hits, trials, conf)
+
+
+def test_coverage_discrete_with_ties(coverage_check):
+    """Finite space {0..9}, candidate 3: 30 % strictly better, 10 % tied (ties are not better)."""
+    space = Finite(np.arange(10))
+    g = np.random.default_rng(1)
+    certs = [certify_solution(first_coordinate, space, [3], 60, confidence=0.95, rng=g)
+             for _ in range(1500)]
+    hits = sum(c.epsilon >= 0.3 for c in certs)
+    assert coverage_check(hits, 1500, 0.95)
+    assert np.mean([c.n_ties for c in certs]) == pytest.approx(6.0, abs=0.3)
+
+
+def test_naive_point_estimate_is_caught(coverage_check):
+    """Reporting 1 - k/N (no Beta quantile) as the percentile must fail the coverage check."""
+    space = Box([0], [1])
+    g = np.random.default_rng(2)
+    certs = [certify_solution(first_coordinate, space, [0.3], 100, confidence=0.95, rng=g)
+             for _ in range(1500)]
+    assert not coverage_check(sum(c.fraction_better >= 0.3 for c in certs), 1500, 0.95)
+    assert coverage_check(sum(c.epsilon >= 0.3 for c in certs), 1500, 0.95)
+
+
+def test_certifies_an_external_solution():
+    """A near-optimal candidate from another solver (here: the known minimiser) on Himmelblau."""
+    f = get_benchmark("himmelblau")
+    cert = certify_solution(f, f.space, np.array(f.minimizer), 2000, confidence=0.99, rng=3)
+    assert cert.n_better == 0 and cert.solution_cost == pytest.approx(0.0, abs=1e-12)
+    assert cert.percentile == pytest.approx(1 - epsilon_for(2000, 0.99))
+    res = percentile_minimize(f, f.space, 50, rng=4)  # a poor candidate gets a poor percentile
+    worse = certify_solution(f, f.space, res.x, 2000, confidence=0.99, rng=5)
+    assert worse.percentile < cert.percentile
+
+
+def test_too_few_samples_certify_little():
+    c = certify_solution(first_coordinate, Box([0], [1]), [0.0], 5, confidence=0.95, rng=0)
+    assert c.n_better == 0 and c.percentile == pytest.approx(0.05 ** 0.2)  # only the 55 %-ile
+
+
+def test_round_trip_and_errors():
+    space = Box([0, 0], [1, 1])
+    cert = certify_solution(first_coordinate, space, [0.5, 0.5], 100, confidence=0.95, rng=0)
+    back = SolutionCertificate.from_json(cert.to_json())
+    assert back.to_dict() == cert.to_dict() and back.x is None
+    with pytest.raises(CertificateError, match="missing field"):
+        SolutionCertificate.from_dict({k: v for k, v in cert.to_dict().items() if k != "n_better"})
+    with pytest.raises(ValueError, match="x must lie in the decision space"):
+        certify_solution(first_coordinate, space, [1.5, 0.5], 10, confidence=0.9)
+    with pytest.raises(ValueError, match=r"x must have shape \(2,\)"):
+        certify_solution(first_coordinate, space, [0.5], 10, confidence=0.9)
+    with pytest.raises(ValueError, match="confidence must be in"):
+        certify_solution(first_coordinate, space, [0.5, 0.5], 10, confidence=1.0)
+    with pytest.raises(ValueError, match="n_samples must be >= 1"):
+        certify_solution(first_coordinate, space, [0.5, 0.5], 0, confidence=0.9)
+    with pytest.raises(ValueError, match="non-finite"):
+        certify_solution(lambda X: np.full(len(X), np.nan), space, [0.5, 0.5], 10,
+                         confidence=0.9)
