@@ -1,0 +1,598 @@
+"""The robot arena of the paper's NMPC example (Section IV-C): workspace, scenes, barrier.
+
+The workspace is ``W = [-1.6, 1.6] x [-1.2, 1.2]`` (metres) overlaid with a grid of
+``rows x cols = 5 x 8`` cells of ``0.4 m x 0.48 m``. Cells are addressed ``(row, col)``: row 0 is
+the bottom strip (``y`` from -1.2), col 0 the left strip (``x`` from -1.6); every per-cell array is
+indexed ``[row, col]``, i.e. ``[y, x]`` like an image with the origin at the bottom-left.
+
+A :class:`Scene` is one environment ``d = [x_a, x_o, SO, g]`` of the paper's set ``D``: static
+obstacle cells ``SO``, goal cells ``g``, the controlled agent's start pose ``x_a`` and the
+uncontrolled agents' start poses ``x_o``. :class:`SceneDistribution` / :func:`sample_scene` draw
+uniformly from ``D`` (the paper's three rules), and :func:`barrier` is eq. (robotarium_barrier).
+
+Edge conventions (all points are ``(x, y)`` in metres):
+
+* **Obstacles are open.** A point is in an obstacle iff it lies in the interior of the union of
+  the (closed) obstacle cells: inside an obstacle cell, or on the edge / corner shared only by
+  obstacle cells. Points on an obstacle's outer edge are free, so a robot can drive *along* an
+  obstacle edge. Points within :data:`EDGE_TOLERANCE` (1e-9 m) of a cell line count as on it.
+* **Goals are closed.** A point is in a goal iff it lies in a closed goal cell (up to the same
+  tolerance); the shortest-path cost ``S`` is 0 there.
+* **The workspace is closed:** ``low <= p <= high``.
+* :meth:`Scene.cell_index` uses half-open cells ``[x0, x1) x [y0, y1)`` (the top row and right
+  column also own the workspace's top and right edges) and clips points outside ``W`` to the
+  nearest cell.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from functools import cached_property
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ._validation import as_generator, check_positive_int
+from .certificates import CertificateError, SerializableCertificate
+from .unicycle import wrap_angle
+
+__all__ = [
+    "WORKSPACE_LOW",
+    "WORKSPACE_HIGH",
+    "WORKSPACE_DIAGONAL",
+    "GRID_SHAPE",
+    "EDGE_TOLERANCE",
+    "BARRIER_MARGIN",
+    "BARRIER_OBSTACLE_VALUE",
+    "Scene",
+    "SceneDistribution",
+    "sample_scene",
+    "barrier",
+    "cell_size",
+]
+
+WORKSPACE_LOW = np.array([-1.6, -1.2])
+"""Lower-left corner of the workspace ``W``."""
+WORKSPACE_LOW.setflags(write=False)
+
+WORKSPACE_HIGH = np.array([1.6, 1.2])
+"""Upper-right corner of the workspace ``W``."""
+WORKSPACE_HIGH.setflags(write=False)
+
+WORKSPACE_DIAGONAL: float = float(np.hypot(*(WORKSPACE_HIGH - WORKSPACE_LOW)))
+"""Length of ``W``'s diagonal (4 m): no two points of ``W`` are farther apart."""
+
+GRID_SHAPE: tuple[int, int] = (5, 8)
+"""``(rows, cols)`` of the paper's 8 x 5 grid."""
+
+EDGE_TOLERANCE: float = 1e-9
+"""Points closer than this (metres) to a cell line are treated as lying on it."""
+
+BARRIER_MARGIN: float = 0.18
+"""Safety distance between agents in eq. (robotarium_barrier), metres."""
+
+BARRIER_OBSTACLE_VALUE: float = -5.0
+"""Value of ``h`` inside a static obstacle (and outside ``W``)."""
+
+_TWO_PI = 2.0 * math.pi
+
+
+def cell_size(grid_shape: tuple[int, int] = GRID_SHAPE) -> tuple[float, float]:
+    """``(width, height)`` of one cell of a ``grid_shape`` grid over ``W`` (default 0.4, 0.48)."""
+    rows, cols = grid_shape
+    w, h = WORKSPACE_HIGH - WORKSPACE_LOW
+    return float(w / cols), float(h / rows)
+
+
+def _as_points(name: str, points: Any) -> np.ndarray:
+    arr = np.asarray(points, dtype=float)
+    if arr.ndim == 0 or arr.shape[-1] != 2:
+        raise ValueError(f"{name} must have shape (..., 2) (points (x, y)), got shape {arr.shape}")
+    return arr
+
+
+# --------------------------------------------------------------------------- validation helpers
+def _is_int(v: Any) -> bool:
+    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
+
+
+def _grid_shape(value: Any) -> tuple[int, int]:
+    if not isinstance(value, Sequence | np.ndarray) or len(value) != 2:
+        raise ValueError(f"grid_shape must be a pair (rows, cols), got {value!r}")
+    if not all(_is_int(v) for v in value):
+        raise TypeError(f"grid_shape must be a pair of integers (rows, cols), got {value!r}")
+    rows, cols = int(value[0]), int(value[1])
+    if rows < 1 or cols < 1:
+        raise ValueError(f"grid_shape must have rows >= 1 and cols >= 1, got {value!r}")
+    return rows, cols
+
+
+def _cells(name: str, value: Any, shape: tuple[int, int]) -> tuple[tuple[int, int], ...]:
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
+        raise TypeError(f"{name} must be a sequence of (row, col) cells, got {value!r:.80}")
+    rows, cols = shape
+    out = []
+    for k, cell in enumerate(value):
+        if (
+            isinstance(cell, str | bytes)
+            or not isinstance(cell, Sequence | np.ndarray)
+            or len(cell) != 2
+            or not all(_is_int(v) for v in cell)
+        ):
+            raise TypeError(f"{name}[{k}] must be a pair of integers (row, col), got {cell!r}")
+        r, c = int(cell[0]), int(cell[1])
+        if not (0 <= r < rows and 0 <= c < cols):
+            raise ValueError(
+                f"{name}[{k}] = ({r}, {c}) is outside the {rows} x {cols} grid "
+                f"(rows 0..{rows - 1}, cols 0..{cols - 1})"
+            )
+        out.append((r, c))
+    seen: set[tuple[int, int]] = set()
+    for cell in out:
+        if cell in seen:
+            raise ValueError(f"{name} contains the cell {cell} more than once")
+        seen.add(cell)
+    return tuple(sorted(out))
+
+
+def _pose(name: str, value: Any) -> tuple[float, float, float]:
+    if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
+        raise TypeError(f"{name} must be a pose (x, y, heading), got {value!r:.80}")
+    if len(value) != 3 or not all(
+        isinstance(v, numbers.Real) and not isinstance(v, bool) for v in value
+    ):
+        raise TypeError(
+            f"{name} must be a pose of three real numbers (x, y, heading), got {value!r}"
+        )
+    x, y, th = (float(v) for v in value)
+    if not all(math.isfinite(v) for v in (x, y, th)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    lo, hi = WORKSPACE_LOW, WORKSPACE_HIGH
+    if not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1]):
+        raise ValueError(
+            f"{name} position ({x}, {y}) is outside the workspace "
+            f"[{lo[0]}, {hi[0]}] x [{lo[1]}, {hi[1]}]"
+        )
+    return x, y, float(wrap_angle(th))
+
+
+# --------------------------------------------------------------------------------------- Scene
+@dataclass(frozen=True)
+class Scene(SerializableCertificate):
+    """One operating environment ``d = [x_a, x_o, SO, g]`` (paper Section IV-C).
+
+    Frozen and hashable; equality and hashing use the fields only. Cells are stored sorted, so
+    two scenes with the same obstacle and goal *sets* are equal. Headings are wrapped to
+    ``[0, 2 pi)``. The constructor checks that cells are in the grid, unique, and that obstacles
+    and goals are disjoint, and that every pose is finite and inside ``W``; it does not require
+    the agents to start in free cells (that is :class:`SceneDistribution`'s rule (2)).
+
+    Parameters
+    ----------
+    obstacles : sequence of (row, col)
+        Static obstacle cells ``SO``.
+    goals : sequence of (row, col)
+        Goal cells ``g``.
+    agent : (x, y, heading)
+        Start pose ``x_a`` of the controlled agent.
+    others : sequence of (x, y, heading)
+        Start poses ``x_o`` of the uncontrolled agents (any number, including none).
+    grid_shape : (rows, cols)
+        Grid laid over ``W``; default ``(5, 8)``.
+    """
+
+    obstacles: tuple[tuple[int, int], ...]
+    goals: tuple[tuple[int, int], ...]
+    agent: tuple[float, float, float]
+    others: tuple[tuple[float, float, float], ...] = ()
+    grid_shape: tuple[int, int] = GRID_SHAPE
+
+    KIND: ClassVar[str] = "nmpc_gap.Scene"
+    SCHEMA_VERSION: ClassVar[int] = 1
+    _SCHEMA: ClassVar[dict[str, str]] = {
+        "obstacles": "list",
+        "goals": "list",
+        "agent": "list",
+        "others": "list",
+        "grid_shape": "list",
+    }
+
+    def __post_init__(self) -> None:
+        shape = _grid_shape(self.grid_shape)
+        obstacles = _cells("obstacles", self.obstacles, shape)
+        goals = _cells("goals", self.goals, shape)
+        both = sorted(set(obstacles) & set(goals))
+        if both:
+            raise ValueError(
+                f"obstacles and goals must be disjoint, both contain {both[0]}"
+                + (f" (and {len(both) - 1} more)" if len(both) > 1 else "")
+            )
+        agent = _pose("agent", self.agent)
+        if isinstance(self.others, str | bytes) or not isinstance(
+            self.others, Sequence | np.ndarray
+        ):
+            raise TypeError(f"others must be a sequence of poses (x, y, heading), got "
+                            f"{self.others!r:.80}")
+        others = tuple(_pose(f"others[{k}]", p) for k, p in enumerate(self.others))
+        object.__setattr__(self, "grid_shape", shape)
+        object.__setattr__(self, "obstacles", obstacles)
+        object.__setattr__(self, "goals", goals)
+        object.__setattr__(self, "agent", agent)
+        object.__setattr__(self, "others", others)
+
+    # pickling / copying carry only the fields (the cached masks are rebuilt on demand)
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (type(self), (self.obstacles, self.goals, self.agent, self.others, self.grid_shape))
+
+    # ------------------------------------------------------------------ (de)serialisation
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Scene:
+        """Inverse of :meth:`to_dict`; a malformed field raises :class:`CertificateError`."""
+        try:
+            return super().from_dict(data)
+        except CertificateError:
+            raise
+        except (TypeError, ValueError) as exc:
+            raise CertificateError(f"Scene: {exc}") from exc
+
+    # ------------------------------------------------------------------ geometry
+    @property
+    def rows(self) -> int:
+        return self.grid_shape[0]
+
+    @property
+    def cols(self) -> int:
+        return self.grid_shape[1]
+
+    @property
+    def cell_size(self) -> tuple[float, float]:
+        """``(width, height)`` of a cell in metres: ``(0.4, 0.48)`` for the 5 x 8 grid."""
+        return cell_size(self.grid_shape)
+
+    @property
+    def agent_position(self) -> np.ndarray:
+        """``P x_a``: the controlled agent's start position, shape (2,)."""
+        return np.array(self.agent[:2])
+
+    @property
+    def other_positions(self) -> np.ndarray:
+        """``P x_o`` for every uncontrolled agent, shape (m, 2) (``m`` may be 0)."""
+        return np.array([p[:2] for p in self.others], dtype=float).reshape(-1, 2)
+
+    @cached_property
+    def obstacle_mask(self) -> np.ndarray:
+        """Read-only bool array (rows, cols), ``[row, col]`` True for obstacle cells."""
+        return self._mask(self.obstacles)
+
+    @cached_property
+    def goal_mask(self) -> np.ndarray:
+        """Read-only bool array (rows, cols), ``[row, col]`` True for goal cells."""
+        return self._mask(self.goals)
+
+    @cached_property
+    def free_mask(self) -> np.ndarray:
+        """Read-only bool array (rows, cols): cells that are neither obstacle nor goal."""
+        m = ~(self.obstacle_mask | self.goal_mask)
+        m.setflags(write=False)
+        return m
+
+    @cached_property
+    def _padded_masks(self) -> tuple[np.ndarray, np.ndarray]:
+        # one-cell False border, so probe indices -1 and rows/cols need no special case
+        pad_obs = np.zeros((self.rows + 2, self.cols + 2), dtype=bool)
+        pad_obs[1:-1, 1:-1] = self.obstacle_mask
+        pad_goal = np.zeros_like(pad_obs)
+        pad_goal[1:-1, 1:-1] = self.goal_mask
+        return pad_obs, pad_goal
+
+    def _mask(self, cells: tuple[tuple[int, int], ...]) -> np.ndarray:
+        m = np.zeros(self.grid_shape, dtype=bool)
+        if cells:
+            r, c = np.array(cells).T
+            m[r, c] = True
+        m.setflags(write=False)
+        return m
+
+    def cell_index(self, points: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``(rows, cols)`` int arrays of the cells containing ``points`` (..., 2).
+
+        Cells are half-open ``[x0, x1) x [y0, y1)``; the top and right edges of ``W`` belong to
+        the last row / column and points outside ``W`` are clipped to the nearest cell.
+        """
+        P = _as_points("points", points)
+        w, h = self.cell_size
+        col = np.clip(np.floor((P[..., 0] - WORKSPACE_LOW[0]) / w), 0, self.cols - 1)
+        row = np.clip(np.floor((P[..., 1] - WORKSPACE_LOW[1]) / h), 0, self.rows - 1)
+        return np.asarray(row, dtype=np.intp), np.asarray(col, dtype=np.intp)
+
+    def _probe_indices(self, P: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Padded (row, col) indices of the cells around ``P +- EDGE_TOLERANCE`` in each axis."""
+        w, h = self.cell_size
+        ux = (P[..., 0] - WORKSPACE_LOW[0]) / w
+        uy = (P[..., 1] - WORKSPACE_LOW[1]) / h
+        tx, ty = EDGE_TOLERANCE / w, EDGE_TOLERANCE / h
+        # clip to [-1, n] (the padding) before the int cast; NaN / far-away points land outside
+        c_lo = np.clip(np.floor(ux - tx), -1, self.cols).astype(np.intp) + 1
+        c_hi = np.clip(np.floor(ux + tx), -1, self.cols).astype(np.intp) + 1
+        r_lo = np.clip(np.floor(uy - ty), -1, self.rows).astype(np.intp) + 1
+        r_hi = np.clip(np.floor(uy + ty), -1, self.rows).astype(np.intp) + 1
+        return r_lo, r_hi, c_lo, c_hi
+
+    def in_obstacle(self, points: Any) -> np.ndarray:
+        """Bool (...,): ``points`` inside the (open) union of obstacle cells.
+
+        A point on an obstacle edge that borders a free cell, a goal or the outside of ``W`` is
+        *not* in the obstacle (a robot may drive along the edge); a point on the edge shared by
+        two obstacle cells is. (On the border of ``W`` beside an obstacle a point is not in the
+        obstacle; :mod:`nmpc_gap.distance_field` closes that zero-width corridor for paths.)
+        """
+        P = _as_points("points", points)
+        pad, _ = self._padded_masks
+        r_lo, r_hi, c_lo, c_hi = self._probe_indices(P)
+        return pad[r_lo, c_lo] & pad[r_lo, c_hi] & pad[r_hi, c_lo] & pad[r_hi, c_hi]
+
+    def in_goal(self, points: Any) -> np.ndarray:
+        """Bool (...,): ``points`` inside a closed goal cell (edges and corners included)."""
+        P = _as_points("points", points)
+        _, pad = self._padded_masks
+        r_lo, r_hi, c_lo, c_hi = self._probe_indices(P)
+        return pad[r_lo, c_lo] | pad[r_lo, c_hi] | pad[r_hi, c_lo] | pad[r_hi, c_hi]
+
+    def in_workspace(self, points: Any) -> np.ndarray:
+        """Bool (...,): ``points`` inside the closed workspace ``W``."""
+        P = _as_points("points", points)
+        return np.all((P >= WORKSPACE_LOW) & (P <= WORKSPACE_HIGH), axis=-1)
+
+    def _check_cell(self, row: Any, col: Any) -> tuple[int, int]:
+        if not (_is_int(row) and _is_int(col)):
+            raise TypeError(f"row and col must be integers, got row={row!r}, col={col!r}")
+        if not 0 <= row < self.rows:
+            raise ValueError(f"row must be in [0, {self.rows - 1}], got {row}")
+        if not 0 <= col < self.cols:
+            raise ValueError(f"col must be in [0, {self.cols - 1}], got {col}")
+        return int(row), int(col)
+
+    def cell_bounds(self, row: int, col: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)`` corners (each shape (2,)) of cell ``(row, col)``."""
+        r, c = self._check_cell(row, col)
+        w, h = self.cell_size
+        low = WORKSPACE_LOW + np.array([c * w, r * h])
+        high = np.array([low[0] + w, low[1] + h])
+        if c == self.cols - 1:
+            high[0] = WORKSPACE_HIGH[0]
+        if r == self.rows - 1:
+            high[1] = WORKSPACE_HIGH[1]
+        return low, high
+
+    def cell_center(self, row: int, col: int) -> np.ndarray:
+        """Centre (x, y) of cell ``(row, col)``, shape (2,)."""
+        low, high = self.cell_bounds(row, col)
+        return 0.5 * (low + high)
+
+    def free_cells(self) -> tuple[tuple[int, int], ...]:
+        """Cells that are neither obstacle nor goal, in row-major order."""
+        r, c = np.nonzero(self.free_mask)
+        return tuple(zip(r.tolist(), c.tolist(), strict=True))
+
+    def reachable_mask(self, start: tuple[int, int] | None = None) -> np.ndarray:
+        """Bool (rows, cols): cells 4-connected to ``start`` through non-obstacle cells.
+
+        ``start`` defaults to the controlled agent's cell. Goals are passable. Only edge-sharing
+        cells are neighbours: two obstacles touching at a corner close the diagonal between them.
+        """
+        if start is None:
+            row, col = self.cell_index(self.agent_position)
+            start = (int(row), int(col))
+        r0, c0 = self._check_cell(*start)
+        return _reachable(~self.obstacle_mask, r0, c0)
+
+    def goal_reachable(self) -> bool:
+        """Rule (3): a 4-connected path of non-obstacle cells joins the agent's cell to a goal."""
+        return bool(np.any(self.reachable_mask() & self.goal_mask))
+
+
+def _reachable(passable: np.ndarray, r0: int, c0: int) -> np.ndarray:
+    """Cells 4-connected to ``(r0, c0)`` within ``passable`` (empty if the start is blocked)."""
+    from scipy import ndimage
+
+    if not passable[r0, c0]:
+        return np.zeros_like(passable)
+    labels, _ = ndimage.label(passable)  # default structure = 4-connectivity in 2-D
+    return labels == labels[r0, c0]
+
+
+# --------------------------------------------------------------------------- SceneDistribution
+@dataclass(frozen=True)
+class SceneDistribution:
+    """Uniform distribution over the paper's environment set ``D`` (Section IV-C).
+
+    A draw is uniform over the scenes that satisfy the paper's three rules:
+
+    1. ``n_obstacles`` static obstacle cells and ``n_goals`` goal cells, all distinct, chosen
+       uniformly among the grid's cells;
+    2. the controlled and uncontrolled agents start uniformly in the free cells (neither
+       obstacle nor goal; uniform over the union of their area, independently of each other)
+       with headings uniform in ``[0, 2 pi)``;
+    3. at least one path of non-obstacle cells joins the controlled agent's cell to a goal cell.
+       Paths are 4-connected (cells sharing an edge): a diagonal squeeze between two obstacles
+       touching at a corner has zero width, not a passage a robot of radius 0.055 m can use.
+
+    Sampling is rejection over whole scenes, so the result is exactly uniform on ``D``.
+    """
+
+    n_obstacles: int = 8
+    """Number of static obstacle cells ``SO`` (paper: 8)."""
+    n_goals: int = 3
+    """Number of goal cells ``g`` (paper: 3); at least 1."""
+    n_others: int = 1
+    """Number of uncontrolled agents ``x_o`` (paper: 1)."""
+    grid_shape: tuple[int, int] = GRID_SHAPE
+    """``(rows, cols)`` of the grid over ``W`` (paper: 5 x 8)."""
+    max_tries: int = 10_000
+    """Rejection-sampling budget per scene; exceeded -> ``RuntimeError``."""
+    min_separation: float = 0.0
+    """Extra rule (not in the paper, 0 = off): every uncontrolled agent starts at least this far
+    (metres) from the controlled agent, e.g. ``0.18`` so that the barrier ``h`` starts >= 0."""
+
+    def __post_init__(self) -> None:
+        shape = _grid_shape(self.grid_shape)
+        object.__setattr__(self, "grid_shape", shape)
+        n_obs = check_positive_int("n_obstacles", self.n_obstacles, minimum=0)
+        n_goals = check_positive_int("n_goals", self.n_goals, minimum=1)
+        check_positive_int("n_others", self.n_others, minimum=0)
+        check_positive_int("max_tries", self.max_tries, minimum=1)
+        sep = self.min_separation
+        if isinstance(sep, bool) or not isinstance(sep, numbers.Real):
+            raise TypeError(f"min_separation must be a real number, got {sep!r}")
+        if not (math.isfinite(sep) and sep >= 0):
+            raise ValueError(f"min_separation must be finite and >= 0, got {sep!r}")
+        object.__setattr__(self, "min_separation", float(sep))
+        n_cells = shape[0] * shape[1]
+        if n_obs + n_goals > n_cells - 1:
+            raise ValueError(
+                f"n_obstacles + n_goals must be <= {n_cells - 1} (the {shape[0]} x {shape[1]} "
+                f"grid needs a free cell for the agents), got n_obstacles={n_obs}, "
+                f"n_goals={n_goals}"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON parameters (for configuration hashes)."""
+        d = asdict(self)
+        d["grid_shape"] = list(self.grid_shape)
+        return {"kind": "nmpc_gap.SceneDistribution", **d}
+
+    def sample(self, rng: int | np.random.Generator | None = None) -> Scene:
+        """One scene, uniform on ``D``; everything is drawn from ``rng``.
+
+        Raises
+        ------
+        RuntimeError
+            If no scene satisfying the rules was drawn in ``max_tries`` attempts.
+        """
+        from scipy import ndimage
+
+        g = as_generator(rng)
+        rows, cols = self.grid_shape
+        n_cells = rows * cols
+        n_obs, n_goals, n_oth = self.n_obstacles, self.n_goals, self.n_others
+        w, h = cell_size(self.grid_shape)
+        size = np.array([w, h])
+        sep2 = self.min_separation**2
+        for _ in range(self.max_tries):
+            chosen = g.choice(n_cells, size=n_obs + n_goals, replace=False)
+            obs, goals = chosen[:n_obs], chosen[n_obs:]
+            kind = np.zeros(n_cells, dtype=np.int8)  # 0 free, 1 obstacle, 2 goal
+            kind[obs] = 1
+            kind[goals] = 2
+            free = np.flatnonzero(kind == 0)
+            cells = free[g.integers(0, free.size, size=1 + n_oth)]
+            offsets = g.random((1 + n_oth, 2))
+            headings = _TWO_PI * g.random(1 + n_oth)
+            rc = np.stack([cells // cols, cells % cols], axis=1)  # (row, col)
+            pos = WORKSPACE_LOW + (rc[:, ::-1] + offsets) * size
+            if sep2 > 0 and n_oth and np.any(np.sum((pos[1:] - pos[0]) ** 2, axis=1) < sep2):
+                continue
+            labels, _ = ndimage.label((kind != 1).reshape(rows, cols))
+            start = labels[rc[0, 0], rc[0, 1]]
+            if not np.any(labels.reshape(-1)[goals] == start):
+                continue
+            poses = np.column_stack([pos, headings]).tolist()
+            return Scene(
+                obstacles=tuple(divmod(int(i), cols) for i in obs),
+                goals=tuple(divmod(int(i), cols) for i in goals),
+                agent=tuple(poses[0]),
+                others=tuple(tuple(p) for p in poses[1:]),
+                grid_shape=self.grid_shape,
+            )
+        raise RuntimeError(
+            "no scene satisfying the rules (goal reachable"
+            + (f", min_separation={self.min_separation}" if sep2 > 0 else "")
+            + f") was found in max_tries={self.max_tries} attempts with "
+            f"n_obstacles={n_obs}, n_goals={n_goals} on a {rows} x {cols} grid"
+        )
+
+
+def sample_scene(
+    rng: int | np.random.Generator | None = None,
+    *,
+    n_obstacles: int = 8,
+    n_goals: int = 3,
+    n_others: int = 1,
+    grid_shape: tuple[int, int] = GRID_SHAPE,
+    max_tries: int = 10_000,
+    min_separation: float = 0.0,
+) -> Scene:
+    """One scene drawn uniformly from ``D``: ``SceneDistribution(...).sample(rng)``."""
+    return SceneDistribution(
+        n_obstacles=n_obstacles,
+        n_goals=n_goals,
+        n_others=n_others,
+        grid_shape=grid_shape,
+        max_tries=max_tries,
+        min_separation=min_separation,
+    ).sample(rng)
+
+
+# ------------------------------------------------------------------------------------ barrier
+def barrier(
+    positions: Any,
+    scene: Scene,
+    other_positions: Any = None,
+    margin: float = BARRIER_MARGIN,
+) -> np.ndarray:
+    """The barrier ``h`` of eq. (robotarium_barrier), vectorised.
+
+    ``h(p) = -5`` if ``p`` is in a static obstacle (see :meth:`Scene.in_obstacle`) or outside
+    ``W``, else ``min_o ||p - p_o|| - margin`` over the uncontrolled agents. With no
+    uncontrolled agent, ``h`` is :data:`WORKSPACE_DIAGONAL` (4.0) outside obstacles: finite,
+    positive, and larger than any value an agent inside ``W`` could give.
+
+    Parameters
+    ----------
+    positions : array_like (..., 2)
+        Positions of the controlled agent (e.g. ``(n, 2)``, or ``(n, steps, 2)`` for rollouts).
+    scene : Scene
+    other_positions : array_like (m, 2) or (..., m, 2), optional
+        Positions of the uncontrolled agents. ``(m, 2)`` applies to every position; a leading
+        shape broadcasts against ``positions``' leading shape (e.g. ``(steps, m, 2)`` with
+        positions ``(n, steps, 2)`` for per-step predictions). ``None`` uses the scene's start
+        positions ``scene.other_positions``; pass an empty ``(0, 2)`` array for "no agents".
+    margin : float
+        Safety distance, default 0.18 m.
+
+    Returns
+    -------
+    ndarray (...,)
+    """
+    P = _as_points("positions", positions)
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a Scene, got {type(scene).__name__}")
+    if isinstance(margin, bool) or not isinstance(margin, numbers.Real):
+        raise TypeError(f"margin must be a real number, got {margin!r}")
+    if not (math.isfinite(margin) and margin >= 0):
+        raise ValueError(f"margin must be finite and >= 0, got {margin!r}")
+    others = scene.other_positions if other_positions is None else other_positions
+    O = np.asarray(others, dtype=float)
+    if O.ndim < 2 or O.shape[-1] != 2:
+        raise ValueError(f"other_positions must have shape (m, 2) or (..., m, 2), got shape "
+                         f"{O.shape}")
+    blocked = scene.in_obstacle(P) | ~scene.in_workspace(P)
+    if O.shape[-2] == 0:
+        h = np.full(P.shape[:-1], WORKSPACE_DIAGONAL)
+    else:
+        try:
+            lead = np.broadcast_shapes(P.shape[:-1], O.shape[:-2])
+        except ValueError:
+            raise ValueError(
+                f"other_positions' leading shape {O.shape[:-2]} does not broadcast against "
+                f"positions' leading shape {P.shape[:-1]}"
+            ) from None
+        d = P[..., None, :] - O  # (..., m, 2)
+        h = np.sqrt(np.min(np.einsum("...i,...i->...", d, d), axis=-1)) - float(margin)
+        h = np.broadcast_to(h, lead)
+        blocked = np.broadcast_to(blocked, lead)
+    return np.where(blocked, BARRIER_OBSTACLE_VALUE, h)
+

@@ -1,0 +1,473 @@
+"""Shortest-path cost ``S(w)`` of the paper's NMPC (eq. rob_NMPC): geodesic distance to a goal.
+
+``S(w)`` is the length of the shortest path from ``w`` to the nearest goal cell that stays in the
+workspace ``W`` and out of the static obstacles (:meth:`Scene.in_obstacle`: paths may run along
+an obstacle's edge, but not through the edge two obstacle cells share, not along the border of
+``W`` beside an obstacle, and not through the zero-width squeeze where two obstacles touch at a
+corner; the outside of ``W`` counts as obstacle). It is 0 on the closed goal cells.
+
+How it is computed (:meth:`DistanceField.from_scene`, once per scene):
+
+1. A regular lattice aligned with the cells: spacing ``cell size / k`` in each axis
+   (``k = subdivisions``), so every cell edge is a lattice line and every lattice square lies in
+   one cell. ``values`` has shape ``(ny, nx)``, indexed ``[j, i]`` at ``(xs[i], ys[j])`` (rows
+   are ``y``, as in :attr:`Scene.obstacle_mask`).
+2. A graph on the lattice nodes that are not inside an obstacle, with an edge to every node at
+   lattice offset ``(i, j)``, ``max(|i|, |j|) <= max_offset``, ``gcd(i, j) = 1`` whose segment
+   does not enter an obstacle (checked exactly, in integer arithmetic, on every piece of the
+   segment between cell lines). Edges along an obstacle's free edge are kept. With the default
+   ``max_offset = 4`` the edge directions are at most 16.7 degrees apart, so the lattice metric
+   overestimates straight-line distance by at most 1.07 %.
+3. Multi-source Dijkstra (:func:`scipy.sparse.csgraph.dijkstra`) from every node of a closed
+   goal cell (value 0).
+4. Evaluation is bilinear interpolation on the lattice. A point in a free cell only uses that
+   cell's nodes, all of which are free (the cell's boundary nodes included), so ``S`` is correct
+   right up to obstacle edges; there are no "blocked node" artefacts beside obstacles.
+
+Nodes that are not ordinary free nodes still get finite values (so CasADi gradients exist):
+
+* **Obstacle interior nodes:** value of the nearest free node plus the distance to it, so ``S``
+  keeps growing into an obstacle (a waypoint inside an obstacle is never better than the free
+  point beside it). Only points inside obstacles use them.
+* **Unreachable free nodes** (a component with no goal): ``max(reachable S) + diagonal of W``,
+  a constant larger than every reachable value.
+* **Squeeze corners** (a cell corner where two obstacles touch diagonally, the other two cells
+  open): the corner is left out of the graph so no path slips through it (the same rule as the
+  4-connectivity of :class:`SceneDistribution`). The true ``S`` jumps there; the corner node
+  gets the larger of its two one-sided limits. In the one lattice square of the lower-valued
+  side that touches the corner, ``S`` is therefore overestimated and rises toward the corner,
+  which pushes a robot away from the dead end instead of drawing it in. This holds for goal
+  cells too: in a goal cell's lattice square at a squeeze corner ``S`` is not 0 (0.2 % of a
+  goal cell's area per such corner); everywhere else in a closed goal cell it is 0.
+
+Accuracy (defaults ``k = 8``, ``max_offset = 4``; measured against exact answers): within
+1.07 % with no obstacles and around the end of a straight wall (points with ``S > 0.3``); on
+sampled scenes, against an independent visibility-graph geodesic, at most 1.9 cm absolute,
+2.2 % relative where ``S > 0.5`` and 1.5 % where ``S > 1``. Besides the lattice metric, the error
+is bilinear interpolation where ``S`` has a kink (at an obstacle corner and on the ridges where
+two routes tie), which shrinks like ``1 / k``. Building takes ~7-8 ms per scene after a one-off
+~20 ms per process for the scene-independent lattice geometry; evaluation runs at ~1.3e7
+points/s for 1e6 points (~2e7 for batches of 1000).
+
+Points outside ``W`` are clipped to ``W`` before evaluation (the numpy and CasADi versions alike).
+The module does not import CasADi unless :meth:`DistanceField.casadi_function` is called.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ._validation import check_positive_int
+from .arena import WORKSPACE_DIAGONAL, WORKSPACE_HIGH, WORKSPACE_LOW, Scene, cell_size
+
+__all__ = [
+    "DEFAULT_SUBDIVISIONS",
+    "DEFAULT_MAX_OFFSET",
+    "DistanceField",
+    "distance_field",
+    "lattice_offsets",
+]
+
+DEFAULT_SUBDIVISIONS: int = 8
+"""Lattice nodes per cell edge ``k`` (spacing 0.05 m x 0.06 m on the paper's grid)."""
+
+DEFAULT_MAX_OFFSET: int = 4
+"""Neighbourhood radius of the lattice graph (48 edge directions)."""
+
+_CACHE_SIZE = 256
+
+
+def lattice_offsets(max_offset: int) -> np.ndarray:
+    """Primitive offsets ``(di, dj)``, ``max(|di|, |dj|) <= max_offset``, one per +- pair.
+
+    Returned with ``di > 0`` or ``di == 0, dj > 0`` (the graph is undirected), shape (n, 2).
+    """
+    r = check_positive_int("max_offset", max_offset)
+    out = [
+        (i, j)
+        for i in range(0, r + 1)
+        for j in range(-r, r + 1)
+        if (i > 0 or j > 0) and math.gcd(i, j) == 1
+    ]
+    return np.array(out, dtype=np.int64)
+
+
+@dataclass(frozen=True, eq=False)
+class DistanceField:
+    """Lattice representation of the shortest-path cost ``S`` of one scene.
+
+    Build with :meth:`from_scene` (or the cached :func:`distance_field`); call it on points.
+
+    Attributes
+    ----------
+    xs : ndarray (nx,)
+        Lattice ``x`` coordinates, from -1.6 to 1.6.
+    ys : ndarray (ny,)
+        Lattice ``y`` coordinates, from -1.2 to 1.2.
+    values : ndarray (ny, nx)
+        ``S`` at the lattice nodes, ``values[j, i]`` at ``(xs[i], ys[j])``. All finite.
+    reachable : ndarray (ny, nx) of bool
+        Nodes with a path to a goal (the others hold the fill values described in the module
+        docstring).
+    unreachable_value : float
+        The value given to free nodes with no path to a goal.
+    subdivisions : int
+        Lattice nodes per cell edge.
+    max_offset : int
+        Neighbourhood radius of the lattice graph.
+    """
+
+    xs: np.ndarray
+    ys: np.ndarray
+    values: np.ndarray
+    reachable: np.ndarray
+    unreachable_value: float
+    subdivisions: int
+    max_offset: int
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_scene(
+        cls,
+        scene: Scene,
+        *,
+        subdivisions: int = DEFAULT_SUBDIVISIONS,
+        max_offset: int = DEFAULT_MAX_OFFSET,
+    ) -> DistanceField:
+        """Precompute ``S`` on the lattice for ``scene`` (agents' poses are not used).
+
+        Raises
+        ------
+        ValueError
+            If the scene has no goal cell.
+        """
+        if not isinstance(scene, Scene):
+            raise TypeError(f"scene must be a Scene, got {type(scene).__name__}")
+        return cls._build(
+            scene.obstacle_mask, scene.goal_mask, subdivisions=subdivisions, max_offset=max_offset
+        )
+
+    @classmethod
+    def _build(
+        cls,
+        obstacle_mask: np.ndarray,
+        goal_mask: np.ndarray,
+        *,
+        subdivisions: int,
+        max_offset: int,
+    ) -> DistanceField:
+        from scipy import ndimage
+        from scipy.sparse import csr_matrix
+        from scipy.sparse.csgraph import dijkstra
+
+        k = check_positive_int("subdivisions", subdivisions)
+        r = check_positive_int("max_offset", max_offset)
+        if not goal_mask.any():
+            raise ValueError("scene must have at least one goal cell to define S")
+        rows, cols = obstacle_mask.shape
+        geo = _lattice_geometry(rows, cols, k, r)
+        nx, ny = geo.nx, geo.ny
+        n_nodes = nx * ny
+
+        # classify the doubled grid (cell interiors, edges, corners); outside W counts as blocked
+        blocked_pad = np.ones((rows + 2, cols + 2), dtype=bool)
+        blocked_pad[1:-1, 1:-1] = obstacle_mask
+        goal_pad = np.zeros((rows + 2, cols + 2), dtype=bool)
+        goal_pad[1:-1, 1:-1] = goal_mask
+        rl, rh, cl, chh = geo.pad_rl, geo.pad_rh, geo.pad_cl, geo.pad_ch
+        b_ll = blocked_pad[np.ix_(rl, cl)]  # cell below-left of each doubled-grid point
+        b_lh = blocked_pad[np.ix_(rl, chh)]  # below-right
+        b_hl = blocked_pad[np.ix_(rh, cl)]  # above-left
+        b_hh = blocked_pad[np.ix_(rh, chh)]  # above-right
+        blocked_d = (b_ll & b_lh & b_hl & b_hh).ravel()
+        squeeze_a_d = (b_ll & b_hh & ~b_lh & ~b_hl).ravel()  # free above-left & below-right
+        squeeze_d = squeeze_a_d | (b_lh & b_hl & ~b_ll & ~b_hh).ravel()
+        goal_d = (
+            goal_pad[np.ix_(rl, cl)]
+            | goal_pad[np.ix_(rl, chh)]
+            | goal_pad[np.ix_(rh, cl)]
+            | goal_pad[np.ix_(rh, chh)]
+        ).ravel()
+
+        node_blocked = blocked_d[geo.node_q]
+        squeeze = squeeze_d[geo.node_q]
+        goal_node = goal_d[geo.node_q]
+        in_graph = ~(node_blocked | squeeze)
+        endpoint_ok = in_graph | squeeze
+
+        # ---- edges: every candidate edge at once
+        src, dst = geo.src, geo.dst
+        ok = endpoint_ok[src] & endpoint_ok[dst] & ~blocked_d[geo.mid_q].any(axis=1)
+        g_src, g_dst = in_graph[src], in_graph[dst]
+        both = ok & g_src & g_dst
+        graph = csr_matrix((geo.length[both], (src[both], dst[both])), shape=(n_nodes, n_nodes))
+        sources = np.flatnonzero(goal_node & in_graph)
+        values = dijkstra(graph, directed=False, indices=sources, min_only=True)
+
+        reach = np.isfinite(values) & in_graph
+        max_reach = float(values[reach].max()) if reach.any() else 0.0
+        unreachable_value = max_reach + WORKSPACE_DIAGONAL
+        values[in_graph & ~reach] = unreachable_value
+
+        # ---- squeeze corners: the larger of the two one-sided limits
+        sq_nodes = np.flatnonzero(squeeze)
+        if sq_nodes.size:
+            from_src = ok & ~g_src & g_dst  # corner -> graph node, direction +(di, dj)
+            from_dst = ok & g_src & ~g_dst  # corner -> graph node, direction -(di, dj)
+            corner = np.concatenate([src[from_src], dst[from_dst]])
+            other = np.concatenate([dst[from_src], src[from_dst]])
+            sx = np.concatenate([geo.di[from_src], -geo.di[from_dst]])
+            sy = np.concatenate([geo.dj[from_src], -geo.dj[from_dst]])
+            length = np.concatenate([geo.length[from_src], geo.length[from_dst]])
+            # which of the corner's two free cells the edge leaves into (0 or 1)
+            side = np.where(
+                squeeze_a_d[geo.node_q[corner]],
+                ~((sx <= 0) & (sy >= 0)),  # 0: above-left, 1: below-right
+                ~((sx >= 0) & (sy >= 0)),  # 0: above-right, 1: below-left
+            ).astype(np.intp)
+            pos = np.full(n_nodes, -1, dtype=np.intp)
+            pos[sq_nodes] = np.arange(sq_nodes.size)
+            side_min = np.full((sq_nodes.size, 2), np.inf)
+            np.minimum.at(side_min, (pos[corner], side), values[other] + length)
+            side_min[~np.isfinite(side_min)] = unreachable_value
+            corner_val = side_min.max(axis=1)
+            values[sq_nodes] = corner_val
+            reach[sq_nodes] = corner_val < unreachable_value
+
+        # ---- obstacle interiors: nearest non-blocked node's value + distance to it
+        values = values.reshape(ny, nx)
+        blocked_grid = node_blocked.reshape(ny, nx)
+        if blocked_grid.any():
+            d, (jj, ii) = ndimage.distance_transform_edt(
+                blocked_grid, sampling=(geo.hy, geo.hx), return_indices=True
+            )
+            values[blocked_grid] = values[jj[blocked_grid], ii[blocked_grid]] + d[blocked_grid]
+
+        reach = reach.reshape(ny, nx)
+        for arr in (values, reach):
+            arr.setflags(write=False)
+        return cls(
+            xs=geo.xs,
+            ys=geo.ys,
+            values=values,
+            reachable=reach,
+            unreachable_value=float(unreachable_value),
+            subdivisions=k,
+            max_offset=r,
+        )
+
+    # ------------------------------------------------------------------ evaluation
+    @property
+    def shape(self) -> tuple[int, int]:
+        """``(ny, nx)`` of the lattice."""
+        return self.values.shape  # type: ignore[return-value]
+
+    def _locate(self, points: Any) -> tuple[np.ndarray, ...]:
+        P = np.asarray(points, dtype=float)
+        if P.ndim == 0 or P.shape[-1] != 2:
+            raise ValueError(f"points must have shape (..., 2), got shape {P.shape}")
+        if not np.isfinite(P).all():
+            raise ValueError("points must be finite (got NaN or inf)")
+        nx, ny = self.xs.size, self.ys.size
+        x0, y0 = self.xs[0], self.ys[0]
+        sx = (nx - 1) / (self.xs[-1] - x0)
+        sy = (ny - 1) / (self.ys[-1] - y0)
+        u = (np.clip(P[..., 0], x0, self.xs[-1]) - x0) * sx
+        v = (np.clip(P[..., 1], y0, self.ys[-1]) - y0) * sy
+        i = np.minimum(u.astype(np.intp), nx - 2)
+        j = np.minimum(v.astype(np.intp), ny - 2)
+        return i, j, u - i, v - j, sx, sy
+
+    def __call__(self, points: Any) -> np.ndarray:
+        """``S`` at ``points`` (..., 2) -> (...,): bilinear on the lattice, ``W``-clipped."""
+        i, j, tx, ty, _, _ = self._locate(points)
+        V = self.values.ravel()
+        nx = self.xs.size
+        f = j * nx + i
+        v00 = V[f]
+        v10 = V[f + 1]
+        v01 = V[f + nx]
+        v11 = V[f + nx + 1]
+        lower = v00 + tx * (v10 - v00)
+        upper = v01 + tx * (v11 - v01)
+        return lower + ty * (upper - lower)
+
+    def gradient(self, points: Any) -> np.ndarray:
+        """``dS/dw`` (..., 2) of the interpolant (one-sided on lattice lines, 0 outside ``W``)."""
+        P = np.asarray(points, dtype=float)
+        i, j, tx, ty, sx, sy = self._locate(P)
+        V = self.values.ravel()
+        nx = self.xs.size
+        f = j * nx + i
+        v00, v10, v01, v11 = V[f], V[f + 1], V[f + nx], V[f + nx + 1]
+        gx = ((v10 - v00) * (1 - ty) + (v11 - v01) * ty) * sx
+        gy = ((v01 - v00) * (1 - tx) + (v11 - v10) * tx) * sy
+        inside_x = (P[..., 0] >= self.xs[0]) & (P[..., 0] <= self.xs[-1])
+        inside_y = (P[..., 1] >= self.ys[0]) & (P[..., 1] <= self.ys[-1])
+        return np.stack([np.where(inside_x, gx, 0.0), np.where(inside_y, gy, 0.0)], axis=-1)
+
+    def casadi_function(self, name: str = "S") -> Any:
+        """A ``casadi.Function`` ``name: (2, 1) point -> scalar`` with the same interpolation.
+
+        Built from ``casadi.interpolant(..., "linear", [xs, ys], values)`` on the same lattice,
+        after the same clipping to ``W``; agrees with :meth:`__call__` to rounding (~1e-12).
+        CasADi is imported here, not at module import.
+        """
+        import casadi
+
+        lut = casadi.interpolant(
+            f"{name}_lattice", "linear", [self.xs, self.ys], self.values.ravel(order="C")
+        )
+        w = casadi.MX.sym("w", 2)
+        lo = casadi.DM(WORKSPACE_LOW.reshape(2, 1))
+        hi = casadi.DM(WORKSPACE_HIGH.reshape(2, 1))
+        clipped = casadi.fmin(casadi.fmax(w, lo), hi)
+        return casadi.Function(name, [w], [lut(clipped)], ["w"], [name])
+
+    def __repr__(self) -> str:
+        ny, nx = self.values.shape
+        return (
+            f"DistanceField(lattice {nx} x {ny}, subdivisions={self.subdivisions}, "
+            f"max_offset={self.max_offset}, max reachable S="
+            f"{float(self.values[self.reachable].max()):.3f})"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class _LatticeGeometry:
+    """Scene-independent part of the lattice graph for one grid, ``k`` and ``max_offset``.
+
+    Points of the plane are classified on the *doubled grid* of shape ``(2 rows + 1, 2 cols + 1)``:
+    index ``q`` per axis is even (``q / 2``-th cell line) or odd (interior of cell ``q // 2``).
+    """
+
+    nx: int
+    ny: int
+    hx: float
+    hy: float
+    xs: np.ndarray
+    ys: np.ndarray
+    pad_rl: np.ndarray  # padded row of the cell below / above each doubled-grid row
+    pad_rh: np.ndarray
+    pad_cl: np.ndarray  # padded col of the cell left / right of each doubled-grid col
+    pad_ch: np.ndarray
+    node_q: np.ndarray  # (n_nodes,) flat doubled-grid index of each lattice node
+    src: np.ndarray  # (n_edges,) candidate edges (every node pair at a primitive offset)
+    dst: np.ndarray
+    di: np.ndarray
+    dj: np.ndarray
+    length: np.ndarray
+    mid_q: np.ndarray  # (n_edges, n_pieces) doubled-grid index of each piece's midpoint
+
+
+def _doubled(coord: np.ndarray, scale: int) -> np.ndarray:
+    """Doubled-grid index of integer coordinates on lines every ``scale`` units."""
+    return 2 * (coord // scale) + (coord % scale != 0)
+
+
+@functools.lru_cache(maxsize=16)
+def _lattice_geometry(rows: int, cols: int, k: int, max_offset: int) -> _LatticeGeometry:
+    """Candidate edges and their segment-midpoint classification (see :class:`_LatticeGeometry`).
+
+    Between two consecutive crossings of cell lines an edge's segment lies in one closed cell;
+    the midpoint of that piece decides whether the piece enters an obstacle (inside a cell: the
+    cell is an obstacle; on a cell line, i.e. running along an edge: the cells on both sides are
+    blocked). Crossings happen at parameters ``a/|di|`` and ``b/|dj|``, so the midpoints are
+    multiples of ``1 / L`` with ``L = 2 |di| |dj|``; the classification is exact integer
+    arithmetic. A primitive offset passes through no lattice node (so no cell corner) between
+    its ends.
+    """
+    cw, ch = cell_size((rows, cols))
+    nx, ny = cols * k + 1, rows * k + 1
+    q_cols, q_rows = 2 * cols + 1, 2 * rows + 1
+    qc, qr = np.arange(q_cols), np.arange(q_rows)
+    flat = np.arange(nx * ny).reshape(ny, nx)
+    node_q = (
+        _doubled(np.arange(ny), k)[:, None] * q_cols + _doubled(np.arange(nx), k)[None, :]
+    ).ravel()
+    src_l, dst_l, di_l, dj_l, len_l, mid_l = [], [], [], [], [], []
+    offsets = lattice_offsets(max_offset)
+    n_pieces = int(np.max(np.abs(offsets).sum(axis=1)))
+    for di, dj in offsets.tolist():
+        i0, i1 = max(0, -di), nx - max(0, di)
+        j0, j1 = max(0, -dj), ny - max(0, dj)
+        if i0 >= i1 or j0 >= j1:
+            continue
+        I = np.arange(i0, i1)
+        J = np.arange(j0, j1)
+        adi, adj = abs(di), abs(dj)
+        L = 2 * max(adi, 1) * max(adj, 1)
+        x_breaks = {a * L // adi for a in range(adi + 1)} if adi else {0, L}
+        y_breaks = {b * L // adj for b in range(adj + 1)} if adj else {0, L}
+        breaks = np.array(sorted(x_breaks | y_breaks))
+        mids = (breaks[:-1] + breaks[1:]) // 2
+        mids = np.concatenate([mids, np.full(n_pieces - mids.size, mids[-1])])
+        qx = _doubled(I[None, :] * L + mids[:, None] * di, k * L)  # (pieces, nI)
+        qy = _doubled(J[None, :] * L + mids[:, None] * dj, k * L)  # (pieces, nJ)
+        mq = qy[:, :, None] * q_cols + qx[:, None, :]  # (pieces, nJ, nI)
+        n = I.size * J.size
+        src_l.append(flat[j0:j1, i0:i1].ravel())
+        dst_l.append(flat[j0 + dj : j1 + dj, i0 + di : i1 + di].ravel())
+        di_l.append(np.full(n, di))
+        dj_l.append(np.full(n, dj))
+        len_l.append(np.full(n, math.hypot(di * cw / k, dj * ch / k)))
+        mid_l.append(mq.reshape(n_pieces, n).T)
+    rl = qr // 2 + (qr % 2)
+    cl = qc // 2 + (qc % 2)
+    geo = _LatticeGeometry(
+        nx=nx,
+        ny=ny,
+        hx=cw / k,
+        hy=ch / k,
+        xs=np.linspace(WORKSPACE_LOW[0], WORKSPACE_HIGH[0], nx),
+        ys=np.linspace(WORKSPACE_LOW[1], WORKSPACE_HIGH[1], ny),
+        pad_rl=rl,
+        pad_rh=qr // 2 + 1,
+        pad_cl=cl,
+        pad_ch=qc // 2 + 1,
+        node_q=node_q,
+        src=np.concatenate(src_l),
+        dst=np.concatenate(dst_l),
+        di=np.concatenate(di_l),
+        dj=np.concatenate(dj_l),
+        length=np.concatenate(len_l),
+        mid_q=np.ascontiguousarray(np.concatenate(mid_l)).astype(np.int32),
+    )
+    for arr in (geo.xs, geo.ys, geo.node_q, geo.src, geo.dst, geo.length, geo.mid_q):
+        arr.setflags(write=False)
+    return geo
+
+
+@functools.lru_cache(maxsize=_CACHE_SIZE)
+def _cached_field(
+    obstacles: tuple[tuple[int, int], ...],
+    goals: tuple[tuple[int, int], ...],
+    grid_shape: tuple[int, int],
+    subdivisions: int,
+    max_offset: int,
+) -> DistanceField:
+    layout = Scene(obstacles=obstacles, goals=goals, agent=(0.0, 0.0, 0.0), grid_shape=grid_shape)
+    return DistanceField.from_scene(layout, subdivisions=subdivisions, max_offset=max_offset)
+
+
+def distance_field(
+    scene: Scene,
+    *,
+    subdivisions: int = DEFAULT_SUBDIVISIONS,
+    max_offset: int = DEFAULT_MAX_OFFSET,
+) -> DistanceField:
+    """:meth:`DistanceField.from_scene`, cached (LRU, 256 layouts) on the scene's obstacles,
+    goals and grid: agents' poses do not change ``S``. ``distance_field.cache_clear()`` empties
+    the cache."""
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a Scene, got {type(scene).__name__}")
+    return _cached_field(scene.obstacles, scene.goals, scene.grid_shape, subdivisions, max_offset)
+
+
+distance_field.cache_clear = _cached_field.cache_clear  # type: ignore[attr-defined]
+distance_field.cache_info = _cached_field.cache_info  # type: ignore[attr-defined]
