@@ -1,0 +1,673 @@
+"""The paper's Robotarium arena (Section IV-C) as a Gymnasium environment.
+
+Registered as ``nmpc_gap/UnicycleGrid-v0`` when :mod:`nmpc_gap.envs` is imported. The arena model
+(grid, scenes, barrier ``h``, shortest-path distance ``S``, unicycle dynamics and the Lyapunov
+waypoint controller) lives in the numpy-only core (:mod:`nmpc_gap.arena`,
+:mod:`nmpc_gap.distance_field`, :mod:`nmpc_gap.unicycle`); this module adds the episode logic,
+the moving uncontrolled robots, rewards and rendering.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, Final, Literal
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import ArrayLike, NDArray
+
+from nmpc_gap.arena import (
+    GRID_SHAPE,
+    WORKSPACE_HIGH,
+    WORKSPACE_LOW,
+    Scene,
+    SceneDistribution,
+    barrier,
+    sample_scene,
+)
+from nmpc_gap.distance_field import distance_field
+from nmpc_gap.unicycle import (
+    ANGULAR_GAIN,
+    DT,
+    LINEAR_GAIN,
+    ROBOT_RADIUS,
+    U_HIGH,
+    U_LOW,
+    lyapunov_control,
+    unicycle_step,
+)
+
+__all__ = [
+    "UnicycleGridEnv",
+    "GOAL_BONUS",
+    "COLLISION_PENALTY",
+    "COLLISION_DISTANCE",
+    "OTHERS_MAX_SPEED",
+    "ARRIVAL_TOLERANCE",
+    "ALIGN_TOLERANCE",
+]
+
+TWO_PI: Final = 2.0 * np.pi
+GOAL_BONUS: Final = 10.0
+"""Default reward added on the step the controlled robot enters a goal cell."""
+COLLISION_PENALTY: Final = 10.0
+"""Default reward subtracted on the step of a collision."""
+COLLISION_DISTANCE: Final = 2.0 * ROBOT_RADIUS
+"""Robots closer than two robot radii (0.11 m) have collided."""
+OTHERS_MAX_SPEED: Final = 0.1
+"""Default top linear speed (m/s) of the uncontrolled robots (the controlled robot's is 0.2)."""
+ARRIVAL_TOLERANCE: Final = 0.05
+"""An uncontrolled robot within this distance (m) of its target cell centre picks a new target."""
+ALIGN_TOLERANCE: Final = 0.3
+"""An uncontrolled robot turns on the spot (v = 0) while its heading is more than this (rad) off
+the line to its target, so it drives (nearly) straight between cell centres."""
+
+OthersMotion = Literal["random_walk", "static"]
+_OTHERS_MOTIONS: Final = ("random_walk", "static")
+_NEIGHBOURS: Final = ((1, 0), (-1, 0), (0, 1), (0, -1))
+
+
+def _wrap_heading(heading: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Wrap headings to ``[0, 2 pi)`` (``np.mod`` alone can return exactly ``2 pi``)."""
+    wrapped = np.mod(heading, TWO_PI)
+    return np.where(wrapped >= TWO_PI, 0.0, wrapped)
+
+
+class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
+    r"""
+    ## Description
+
+    The nonlinear-MPC example of Akella & Ames, "Bounding Optimality Gaps for Non-Convex
+    Optimization Problems" (Section IV-C): a Robotarium robot with unicycle dynamics
+
+    *x<sub>k+1</sub> = x<sub>k</sub> + [cos θ<sub>k</sub>, 0; sin θ<sub>k</sub>, 0; 0, 1]
+    u<sub>k</sub> Δt*,  Δt = 0.033 s,
+
+    drives in the workspace W = [-1.6, 1.6] x [-1.2, 1.2] m, overlaid with a 5 x 8 grid of
+    0.4 m x 0.48 m cells (row 0 at the bottom, y = -1.2; column 0 at the left, x = -1.6). Each
+    episode is one environment *d* of the paper's set *D*: 8 static-obstacle cells, 3 goal cells,
+    the controlled robot and (by default) one uncontrolled robot, drawn by
+    `nmpc_gap.arena.sample_scene` so that a goal is reachable from the start. The task is to
+    reach any goal cell without entering an obstacle cell, leaving W, or touching another robot.
+
+    The uncontrolled robots move: each drives with the same Lyapunov waypoint controller as the
+    paper's robot (`nmpc_gap.unicycle.lyapunov_control`), on a random walk over the cell graph:
+    it first drives to the centre of its own cell, then repeatedly to the centre of a uniformly
+    chosen 4-neighbouring non-obstacle cell (goal cells included; not straight back unless it is
+    a dead end), drawn from `env.np_random` when it arrives within 0.05 m. Its linear speed is
+    clipped to `others_max_speed` and set to 0 while its heading is more than 0.3 rad off the line
+    to the target (forwards or backwards: the controller also reverses), so it turns on the spot
+    and then drives nearly straight. A step that would leave the rectangle formed by its current
+    and its target cell (or enter an obstacle cell) is replaced by turning on the spot; that
+    rectangle is convex and free, so uncontrolled robots never enter obstacle cells and never
+    leave W. They ignore each other and the controlled robot (avoiding them is the controller's
+    job). `others_motion="static"` holds them still.
+
+    A controller (such as `nmpc_gap.PercentileMPC`) finds everything it needs in `info`: the
+    episode's `Scene`, the shortest-path distance *S* and the barrier *h* (eq.
+    robotarium_barrier) at the robot, and the others' velocities for a constant-velocity
+    prediction.
+
+    ## Action Space
+
+    The action is a `ndarray` with shape `(2,)`: the unicycle inputs *u = (v, ω)* in physical
+    units, U = [-0.2, 0.2] x [-π, π]. Actions are clipped to U; an action of the wrong shape or
+    with NaN / infinite entries raises `ValueError`.
+
+    | Num | Action                  | Min  | Max | Unit  |
+    |-----|-------------------------|------|-----|-------|
+    | 0   | linear velocity *v*     | -0.2 | 0.2 | m/s   |
+    | 1   | angular velocity *ω*    | -π   | π   | rad/s |
+
+    ## Observation Space
+
+    The observation is a `dict` (`gymnasium.spaces.Dict`):
+
+    | Key         | Space                                    | Content                          |
+    |-------------|------------------------------------------|----------------------------------|
+    | `agent`     | `Box(low, high, (3,), float32)`          | controlled robot (x, y, θ)       |
+    | `goals`     | `MultiBinary((5, 8))` (int8)             | 1 in goal cells, `[row, col]`    |
+    | `obstacles` | `MultiBinary((5, 8))` (int8)             | 1 in obstacle cells `[row, col]` |
+    | `others`    | `Box(low, high, (n_others, 3), float32)` | uncontrolled robots, one a row   |
+
+    with `low = (-1.6, -1.2, 0)` and `high = (1.6, 1.2, 2π)`: positions are bounded by W (a pose
+    that left W, which ends the episode, is clipped onto its boundary in the observation) and
+    headings lie in [0, 2π). The unclipped float64 state is `env.unwrapped.agent_pose` /
+    `env.unwrapped.others_poses`.
+
+    ## Rewards
+
+    With *S* the shortest-path (geodesic) distance from a point to the nearest goal cell
+    (`nmpc_gap.distance_field`, 0 inside goal cells), the reward of a step is
+
+    *r = (S(p<sub>k</sub>) - S(p<sub>k+1</sub>)) + 10 · [reached goal] - 10 · [collision]*
+
+    i.e. the progress towards the nearest goal in metres (at most about 0.2 · 0.033 = 0.0066 per
+    step), a bonus of `goal_bonus = 10` on the step that enters a goal cell and a penalty of
+    `collision_penalty = 10` on the step of a collision. *S* is finite everywhere (it keeps
+    growing inside obstacles, and outside W it is evaluated at the nearest point of W), so the
+    progress term is always counted and the progress terms of an episode sum to
+    *S(start) - S(end)*: a successful episode returns *S(start) + 10*.
+
+    ## Starting State
+
+    A scene drawn by `nmpc_gap.arena.sample_scene(env.np_random, n_obstacles=..., n_goals=...,
+    n_others=..., grid_shape=..., max_tries=..., min_separation=...)`, uniform on the paper's set
+    *D*: robots start uniformly in cells that are neither obstacle nor goal, with uniform
+    headings, and a 4-connected path of non-obstacle cells joins the controlled robot's cell to a
+    goal. `env.reset(options={"scene": scene})` starts from a given `Scene` (or its
+    `to_dict()` form) instead; its number of uncontrolled robots and grid shape must match the
+    environment's, and its uncontrolled robots must start outside obstacle cells.
+
+    ## Episode End
+
+    The episode ends if any one of the following occurs:
+
+    1. Termination: the controlled robot's position is in a goal cell (`info["reached_goal"]`).
+    2. Termination: collision (`info["collision"]`): `"workspace"` if the robot left W,
+       `"obstacle"` if it entered a static-obstacle cell, `"agent"` if an uncontrolled robot is
+       closer than two robot radii (0.11 m). A collision takes precedence over reaching a goal
+       on the same step (no bonus then).
+    3. Truncation: 1500 steps (49.5 s; `max_episode_steps` of the registration, applied by
+       Gymnasium's `TimeLimit` wrapper).
+
+    ## Information
+
+    `reset` and `step` return `info` with: `"scene"` (the episode's static `Scene`; current poses
+    are in the observation), `"distance"` (*S* at the robot), `"barrier"` (*h* at the robot with
+    the others' current positions, margin 0.18 m; 4.0 without others), `"others_velocity"`
+    (`(n_others, 2)` planar velocities of the uncontrolled robots over the last step, m/s),
+    `"collision"` (`None`, `"obstacle"`, `"workspace"` or `"agent"`), `"reached_goal"` (bool)
+    and `"min_agent_distance"` (distance to the nearest uncontrolled robot, `inf` without any).
+
+    ## Arguments
+
+    ```python
+    >>> import gymnasium as gym
+    >>> import nmpc_gap.envs  # registers the environment
+    >>> env = gym.make("nmpc_gap/UnicycleGrid-v0", render_mode="rgb_array", n_others=2)
+    >>> env
+    <TimeLimit<OrderEnforcing<PassiveEnvChecker<UnicycleGridEnv<nmpc_gap/UnicycleGrid-v0>>>>>
+    >>> obs, info = env.reset(seed=0)
+    >>> sorted(obs), obs["agent"].shape, obs["others"].shape, obs["obstacles"].shape
+    (['agent', 'goals', 'obstacles', 'others'], (3,), (2, 3), (5, 8))
+    >>> obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    >>> env.render().shape
+    (480, 640, 3)
+    >>> env.close()
+
+    ```
+
+    - `render_mode`: `None`, `"rgb_array"` (480 x 640 x 3 uint8 frames from a standalone
+      matplotlib `Figure` on an Agg canvas) or `"human"` (a pyplot window, redrawn on every
+      `reset`/`step`; needs an interactive matplotlib backend, shows nothing headless).
+    - `n_obstacles=8`, `n_goals=3`, `n_others=1`, `grid_shape=(5, 8)`, `max_tries=10000`,
+      `min_separation=0.0`: the scene distribution (`nmpc_gap.arena.SceneDistribution`), the
+      paper's by default. `min_separation > 0` (not in the paper) starts the uncontrolled robots
+      at least that far from the controlled one, e.g. 0.18 so that the barrier starts >= 0;
+      with 0 an uncontrolled robot can start within 0.11 m (a collision on the first step).
+    - `others_motion="random_walk"`: `"random_walk"` or `"static"`.
+    - `others_max_speed=0.1`: top linear speed of the uncontrolled robots in m/s, in (0, 0.2].
+    - `others_gain=1.0`: scales both gains of their Lyapunov controller (0.8 and 3 by default);
+      the controller slows down near each cell centre, so with the default gain their mean
+      speed is about 0.07 m/s whatever the top speed, and about 0.16 m/s with
+      `others_gain=3, others_max_speed=0.2`.
+    - `goal_bonus=10.0`, `collision_penalty=10.0`: the reward terms above.
+
+    `env.unwrapped.show_waypoints(points, costs, chosen)` makes the following renders draw an
+    MPC's sampled waypoints coloured by cost and its chosen waypoint.
+
+    ## Version History
+
+    * v0: Initial version.
+    """
+
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        *,
+        n_obstacles: int = 8,
+        n_goals: int = 3,
+        n_others: int = 1,
+        grid_shape: tuple[int, int] = GRID_SHAPE,
+        max_tries: int = 10000,
+        min_separation: float = 0.0,
+        others_motion: OthersMotion = "random_walk",
+        others_max_speed: float = OTHERS_MAX_SPEED,
+        others_gain: float = 1.0,
+        goal_bonus: float = GOAL_BONUS,
+        collision_penalty: float = COLLISION_PENALTY,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']},"
+                             f" got {render_mode!r}")
+        if others_motion not in _OTHERS_MOTIONS:
+            raise ValueError(f"others_motion must be one of {_OTHERS_MOTIONS}, got "
+                             f"{others_motion!r}")
+        speed = float(others_max_speed)
+        if not 0.0 < speed <= float(U_HIGH[0]):
+            raise ValueError(f"others_max_speed must be in (0, {float(U_HIGH[0])}], got "
+                             f"{others_max_speed!r}")
+        gain = float(others_gain)
+        if not (np.isfinite(gain) and gain > 0.0):
+            raise ValueError(f"others_gain must be finite and > 0, got {others_gain!r}")
+        for name, value in (("goal_bonus", goal_bonus), ("collision_penalty", collision_penalty)):
+            if not np.isfinite(value):
+                raise ValueError(f"{name} must be finite, got {value!r}")
+        self.render_mode = render_mode
+        self.scene_distribution = SceneDistribution(
+            n_obstacles=n_obstacles, n_goals=n_goals, n_others=n_others,
+            grid_shape=tuple(grid_shape), max_tries=max_tries, min_separation=min_separation,
+        )
+        self.n_others = int(n_others)
+        self.grid_shape: tuple[int, int] = (int(grid_shape[0]), int(grid_shape[1]))
+        self.others_motion: OthersMotion = others_motion
+        self.others_max_speed = speed
+        self.others_gain = gain
+        self.goal_bonus = float(goal_bonus)
+        self.collision_penalty = float(collision_penalty)
+        self.dt = float(DT)
+
+        self._u_low = np.asarray(U_LOW, dtype=np.float64)
+        self._u_high = np.asarray(U_HIGH, dtype=np.float64)
+        self.action_space = spaces.Box(low=self._u_low.astype(np.float32),
+                                       high=self._u_high.astype(np.float32), dtype=np.float32)
+        self._pose_low = np.array([*WORKSPACE_LOW, 0.0], dtype=np.float64)
+        self._pose_high = np.array([*WORKSPACE_HIGH, TWO_PI], dtype=np.float64)
+        self.observation_space = spaces.Dict({
+            "agent": spaces.Box(self._pose_low.astype(np.float32),
+                                self._pose_high.astype(np.float32), dtype=np.float32),
+            "others": spaces.Box(np.tile(self._pose_low, (self.n_others, 1)).astype(np.float32),
+                                 np.tile(self._pose_high, (self.n_others, 1)).astype(np.float32),
+                                 dtype=np.float32),
+            "obstacles": spaces.MultiBinary(self.grid_shape),
+            "goals": spaces.MultiBinary(self.grid_shape),
+        })
+
+        # Episode state (set by reset).
+        self._scene: Scene | None = None
+        self._field: Any = None
+        self._agent = np.zeros(3)
+        self._others = np.zeros((self.n_others, 3))
+        self._others_velocity = np.zeros((self.n_others, 2))
+        self._free = np.ones(self.grid_shape, dtype=bool)
+        self._cell_lows = np.zeros((*self.grid_shape, 2))  # cell corners, [row, col] -> (x, y)
+        self._cell_highs = np.zeros((*self.grid_shape, 2))
+        self._obstacles_obs = np.zeros(self.grid_shape, dtype=np.int8)
+        self._goals_obs = np.zeros(self.grid_shape, dtype=np.int8)
+        self._segment_from = np.zeros((self.n_others, 2), dtype=np.intp)
+        self._segment_to = np.zeros((self.n_others, 2), dtype=np.intp)
+        self._distance = np.inf
+        self._waypoints: tuple[NDArray[np.float64], NDArray[np.float64] | None,
+                               NDArray[np.float64] | None] | None = None
+        self._steps = 0
+        self._renderer: Any = None
+        self._window: Any = None
+
+    # ------------------------------------------------------------------ public state
+    @property
+    def scene(self) -> Scene:
+        """The current episode's (static) scene; raises before the first :meth:`reset`."""
+        if self._scene is None:
+            raise RuntimeError("the environment has no scene yet: call reset() first")
+        return self._scene
+
+    @property
+    def agent_pose(self) -> NDArray[np.float64]:
+        """Controlled robot pose ``(x, y, heading)`` in float64 (a copy, not clipped to W)."""
+        return self._agent.copy()
+
+    @property
+    def others_poses(self) -> NDArray[np.float64]:
+        """Uncontrolled robot poses ``(n_others, 3)`` in float64 (a copy)."""
+        return self._others.copy()
+
+    @property
+    def others_velocity(self) -> NDArray[np.float64]:
+        """Planar velocities ``(n_others, 2)`` of the uncontrolled robots over the last step."""
+        return self._others_velocity.copy()
+
+    # ------------------------------------------------------------------ gymnasium API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Start an episode in a scene drawn with ``self.np_random`` (or ``options["scene"]``).
+
+        Args:
+            seed: seeds ``self.np_random`` (scene, uncontrolled robots' random walks).
+            options: ``{"scene": Scene | dict}`` to start from a fixed scene; no other keys.
+
+        Returns:
+            The first observation and ``info`` (see the class docstring).
+        """
+        super().reset(seed=seed)
+        options = {} if options is None else dict(options)
+        unknown = sorted(set(options) - {"scene"})
+        if unknown:
+            raise ValueError(f"options has unknown keys {unknown}; the only option is 'scene'")
+        scene = options.get("scene")
+        if scene is None:
+            d = self.scene_distribution
+            scene = sample_scene(self.np_random, n_obstacles=d.n_obstacles, n_goals=d.n_goals,
+                                 n_others=d.n_others, grid_shape=d.grid_shape,
+                                 max_tries=d.max_tries, min_separation=d.min_separation)
+        else:
+            scene = self._check_scene(scene)
+        self._start_episode(scene)
+        observation, info = self._observation(), self._info(None, False)
+        if self.render_mode == "human":
+            self.render()
+        return observation, info
+
+    def step(
+        self, action: ArrayLike
+    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """Advance the arena by one ``DT = 0.033`` s step with unicycle inputs ``action``."""
+        if self._scene is None:
+            raise RuntimeError("call reset() before step()")
+        control = self._check_action(action)
+        previous_distance = self._distance
+
+        self._move_others()
+        self._agent = np.asarray(unicycle_step(self._agent, control, self.dt), dtype=np.float64)
+        self._steps += 1
+        self._distance = self._distance_at(self._agent[:2])
+
+        collision = self._collision()
+        point = self._agent[None, :2]
+        reached = collision is None and bool(np.asarray(self._scene.in_goal(point))[0])
+        progress = previous_distance - self._distance
+        reward = float(progress) if np.isfinite(progress) else 0.0
+        if reached:
+            reward += self.goal_bonus
+        if collision is not None:
+            reward -= self.collision_penalty
+        terminated = reached or collision is not None
+
+        observation, info = self._observation(), self._info(collision, reached)
+        if self.render_mode == "human":
+            self.render()
+        return observation, reward, terminated, False, info
+
+    def render(self) -> NDArray[np.uint8] | None:
+        """Return an RGB frame (``"rgb_array"``) or draw into the window (``"human"``)."""
+        if self.render_mode is None:
+            gym.logger.warn(
+                "You are calling render method without specifying any render mode. You can "
+                "specify the render_mode at initialization, e.g. "
+                'gymnasium.make("nmpc_gap/UnicycleGrid-v0", render_mode="rgb_array")'
+            )
+            return None
+        if self._scene is None:
+            raise RuntimeError("call reset() before render()")
+        from .rendering import ArenaRenderer, HumanWindow
+
+        waypoints, costs, chosen = self._waypoints or (None, None, None)
+        text = f"t = {self._steps * self.dt:5.2f} s   S = {self._distance:4.2f} m"
+        args = (self._scene, self._agent, self._others, waypoints, costs, chosen)
+        if self.render_mode == "rgb_array":
+            if self._renderer is None:
+                self._renderer = ArenaRenderer()
+            return self._renderer.render(*args, text=text)
+        if self._window is None:
+            self._window = HumanWindow(fps=self.metadata["render_fps"])
+        self._window.show(*args, text=text)
+        return None
+
+    def close(self) -> None:
+        """Release the figures (safe to call repeatedly)."""
+        if self._window is not None:
+            self._window.close()
+        self._window = None
+        self._renderer = None
+
+    def show_waypoints(self, points: ArrayLike, costs: ArrayLike | None = None,
+                       chosen: ArrayLike | None = None) -> None:
+        """Make the following renders draw ``points`` coloured by ``costs`` and ``chosen``.
+
+        They stay until replaced, :meth:`clear_waypoints` or the next :meth:`reset`.
+
+        Args:
+            points: sampled waypoints ``(n, 2)``.
+            costs: their costs ``(n,)`` (optional; non-finite costs are drawn as grey crosses).
+            chosen: the chosen waypoint ``(2,)`` (optional).
+        """
+        pts = np.array(points, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 2:
+            raise ValueError(f"points must have shape (n, 2), got {pts.shape}")
+        cst = None
+        if costs is not None:
+            cst = np.array(costs, dtype=np.float64)
+            if cst.shape != (pts.shape[0],):
+                raise ValueError(f"costs must have shape ({pts.shape[0]},), got {cst.shape}")
+        best = None
+        if chosen is not None:
+            best = np.array(chosen, dtype=np.float64)
+            if best.shape != (2,):
+                raise ValueError(f"chosen must have shape (2,), got {best.shape}")
+        self._waypoints = (pts, cst, best)
+
+    def clear_waypoints(self) -> None:
+        """Stop drawing waypoints."""
+        self._waypoints = None
+
+    # ------------------------------------------------------------------ pickling
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickle the episode state; figures and the (cached) distance field are rebuilt."""
+        state = self.__dict__.copy()
+        state["_field"] = None
+        state["_renderer"] = None
+        state["_window"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Restore a pickled environment, recomputing the distance field of its scene."""
+        self.__dict__.update(state)
+        if self._scene is not None:
+            self._field = distance_field(self._scene)
+
+    # ------------------------------------------------------------------ internals
+    def _check_action(self, action: ArrayLike) -> NDArray[np.float64]:
+        try:
+            control = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"action must be a numeric array of shape (2,) = (v, omega), got "
+                             f"{action!r}") from exc
+        if control.shape != (2,):
+            raise ValueError(f"action must have shape (2,) = (v, omega), got shape "
+                             f"{control.shape}")
+        if not np.all(np.isfinite(control)):
+            raise ValueError(f"action must be finite, got {control.tolist()}")
+        return np.clip(control, self._u_low, self._u_high)
+
+    def _check_scene(self, scene: Scene | Mapping[str, Any]) -> Scene:
+        if isinstance(scene, Mapping):
+            scene = Scene.from_dict(dict(scene))
+        if not isinstance(scene, Scene):
+            raise ValueError(f"options['scene'] must be a Scene or its to_dict(), got "
+                             f"{type(scene).__name__}")
+        if tuple(scene.grid_shape) != self.grid_shape:
+            raise ValueError(f"options['scene'] has grid_shape {tuple(scene.grid_shape)}, the "
+                             f"environment {self.grid_shape}")
+        if len(scene.others) != self.n_others:
+            raise ValueError(f"options['scene'] has {len(scene.others)} uncontrolled robots, the "
+                             f"environment's observation space n_others={self.n_others}")
+        others = np.asarray(scene.others, dtype=np.float64).reshape(-1, 3)
+        if others.shape[0] and (not np.all(scene.in_workspace(others[:, :2]))
+                                or np.any(scene.in_obstacle(others[:, :2]))):
+            raise ValueError("options['scene'] places an uncontrolled robot outside W or in an "
+                             "obstacle cell")
+        return scene
+
+    def _start_episode(self, scene: Scene) -> None:
+        self._scene = scene
+        self._field = distance_field(scene)
+        agent = np.asarray(scene.agent, dtype=np.float64).reshape(3).copy()
+        agent[2] = _wrap_heading(agent[2])
+        self._agent = agent
+        others = np.asarray(scene.others, dtype=np.float64).reshape(-1, 3).copy()
+        others[:, 2] = _wrap_heading(others[:, 2])
+        self._others = others
+        self._others_velocity = np.zeros((self.n_others, 2))
+        obstacles = np.array(scene.obstacle_mask, dtype=bool)
+        self._free = ~obstacles
+        self._obstacles_obs = obstacles.astype(np.int8)
+        self._goals_obs = np.array(scene.goal_mask, dtype=np.int8)
+        rows, cols = self.grid_shape
+        bounds = [scene.cell_bounds(r, c) for r in range(rows) for c in range(cols)]
+        self._cell_lows = np.array([b[0] for b in bounds], dtype=np.float64).reshape(rows, cols, 2)
+        self._cell_highs = np.array([b[1] for b in bounds], dtype=np.float64).reshape(rows, cols, 2)
+        cells = self._start_cells(others[:, :2])
+        self._segment_from = cells.copy()
+        self._segment_to = cells.copy()
+        self._distance = self._distance_at(agent[:2])
+        self._waypoints = None
+        self._steps = 0
+
+    def _start_cells(self, points: NDArray[np.float64]) -> NDArray[np.intp]:
+        """(row, col) ``(n, 2)`` of a non-obstacle cell whose closed bounds contain each point.
+
+        ``Scene.cell_index`` uses half-open cells, so a robot on the edge between a free cell and
+        an obstacle cell (free, as obstacles are open) may be indexed into the obstacle cell; the
+        free cell on the other side of the edge is used instead.
+        """
+        assert self._scene is not None
+        if points.shape[0] == 0:
+            return np.zeros((0, 2), dtype=np.intp)
+        rows, cols = self._scene.cell_index(points)
+        cells = np.stack([np.asarray(rows, dtype=np.intp), np.asarray(cols, dtype=np.intp)], 1)
+        n_rows, n_cols = self.grid_shape
+        tol = 1e-9
+        for i in np.flatnonzero(~self._free[cells[:, 0], cells[:, 1]]):
+            r0, c0 = int(cells[i, 0]), int(cells[i, 1])
+            for r in (r0, r0 - 1, r0 + 1):
+                for c in (c0, c0 - 1, c0 + 1):
+                    if not (0 <= r < n_rows and 0 <= c < n_cols and self._free[r, c]):
+                        continue
+                    if np.all(points[i] >= self._cell_lows[r, c] - tol) and np.all(
+                            points[i] <= self._cell_highs[r, c] + tol):
+                        cells[i] = (r, c)
+                        break
+                else:
+                    continue
+                break
+        return cells
+
+    def _centres(self, cells: NDArray[np.intp]) -> NDArray[np.float64]:
+        """Centres ``(n, 2)`` of the cells ``(n, 2)`` given as (row, col)."""
+        r, c = cells[:, 0], cells[:, 1]
+        return 0.5 * (self._cell_lows[r, c] + self._cell_highs[r, c])
+
+    def _distance_at(self, position: NDArray[np.float64]) -> float:
+        assert self._field is not None
+        return float(np.asarray(self._field(position.reshape(1, 2)), dtype=np.float64)[0])
+
+    def _next_cell(self, current: NDArray[np.intp], previous: NDArray[np.intp]) -> NDArray[np.intp]:
+        """A uniformly drawn free 4-neighbour of ``current``, not ``previous`` unless forced."""
+        rows, cols = self.grid_shape
+        options = []
+        for dr, dc in _NEIGHBOURS:
+            r, c = int(current[0]) + dr, int(current[1]) + dc
+            if 0 <= r < rows and 0 <= c < cols and self._free[r, c]:
+                options.append((r, c))
+        if not options:  # an isolated free cell: stay at its centre
+            return current.copy()
+        forward = [cell for cell in options if cell != (int(previous[0]), int(previous[1]))]
+        choices = forward or options
+        return np.array(choices[int(self.np_random.integers(len(choices)))], dtype=np.intp)
+
+    def _move_others(self) -> None:
+        """One step of the uncontrolled robots (random walk over free cells, see class doc)."""
+        self._others_velocity = np.zeros((self.n_others, 2))
+        if self.n_others == 0 or self.others_motion == "static":
+            return
+        old = self._others
+        targets = self._centres(self._segment_to)
+        arrived = np.linalg.norm(old[:, :2] - targets, axis=1) <= ARRIVAL_TOLERANCE
+        for i in np.flatnonzero(arrived):
+            following = self._next_cell(self._segment_to[i], self._segment_from[i])
+            self._segment_from[i] = self._segment_to[i]
+            self._segment_to[i] = following
+        targets = self._centres(self._segment_to)
+        parked = np.all(self._segment_from == self._segment_to, axis=1) & (
+            np.linalg.norm(old[:, :2] - targets, axis=1) <= ARRIVAL_TOLERANCE)
+
+        controls = np.array(lyapunov_control(old, targets,
+                                             linear_gain=LINEAR_GAIN * self.others_gain,
+                                             angular_gain=ANGULAR_GAIN * self.others_gain),
+                            dtype=np.float64).reshape(-1, 2)
+        controls[:, 0] = np.clip(controls[:, 0], -self.others_max_speed, self.others_max_speed)
+        offset = targets - old[:, :2]
+        bearing_error = np.arctan2(offset[:, 1], offset[:, 0]) - old[:, 2]
+        misaligned = np.abs(np.sin(bearing_error)) > np.sin(ALIGN_TOLERANCE)  # fwd or backwards
+        controls[misaligned, 0] = 0.0
+        controls[parked] = 0.0
+        moved = np.asarray(unicycle_step(old, controls, self.dt), dtype=np.float64)
+        turned = np.asarray(unicycle_step(old, controls * np.array([0.0, 1.0]), self.dt),
+                            dtype=np.float64)
+
+        # The rectangle spanned by the segment's two (equal or 4-adjacent, free) cells is convex,
+        # so staying in it keeps the robot out of obstacle cells and inside W.
+        (r0, c0), (r1, c1) = self._segment_from.T, self._segment_to.T
+        box_low = np.minimum(self._cell_lows[r0, c0], self._cell_lows[r1, c1])
+        box_high = np.maximum(self._cell_highs[r0, c0], self._cell_highs[r1, c1])
+        assert self._scene is not None
+        position = moved[:, :2]
+        safe = (np.all((position >= box_low) & (position <= box_high), axis=1)
+                & np.asarray(self._scene.in_workspace(position), dtype=bool)
+                & ~np.asarray(self._scene.in_obstacle(position), dtype=bool))
+        new = np.where(safe[:, None], moved, turned)
+        self._others_velocity = (new[:, :2] - old[:, :2]) / self.dt
+        self._others = new
+
+    def _min_agent_distance(self) -> float:
+        if self.n_others == 0:
+            return float("inf")
+        return float(np.min(np.linalg.norm(self._others[:, :2] - self._agent[:2], axis=1)))
+
+    def _collision(self) -> str | None:
+        assert self._scene is not None
+        point = self._agent[None, :2]
+        if not bool(np.asarray(self._scene.in_workspace(point))[0]):
+            return "workspace"
+        if bool(np.asarray(self._scene.in_obstacle(point))[0]):
+            return "obstacle"
+        if self._min_agent_distance() < COLLISION_DISTANCE:
+            return "agent"
+        return None
+
+    def _pose_observation(self, poses: NDArray[np.float64]) -> NDArray[np.float32]:
+        """Poses clipped to the observation box and cast to float32 without leaving it."""
+        clipped = np.clip(poses, self._pose_low, self._pose_high)
+        clipped[..., 2] = _wrap_heading(clipped[..., 2])
+        out = clipped.astype(np.float32)
+        # Rounding is monotone, so x, y stay inside the float32 bounds; a heading just below
+        # 2 pi may round to float32(2 pi), which is the same angle as 0.
+        out[..., 2] = np.where(out[..., 2] >= np.float32(TWO_PI), np.float32(0.0), out[..., 2])
+        return out
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        return {
+            "agent": self._pose_observation(self._agent),
+            "others": self._pose_observation(self._others).reshape(self.n_others, 3),
+            "obstacles": self._obstacles_obs.copy(),
+            "goals": self._goals_obs.copy(),
+        }
+
+    def _info(self, collision: str | None, reached: bool) -> dict[str, Any]:
+        assert self._scene is not None
+        # always pass the current positions: ``None`` would mean the scene's start positions
+        h = np.asarray(barrier(self._agent[None, :2], self._scene, self._others[:, :2]),
+                       dtype=np.float64)
+        return {
+            "scene": self._scene,
+            "distance": float(self._distance),
+            "barrier": float(h[0]),
+            "others_velocity": self._others_velocity.copy(),
+            "collision": collision,
+            "reached_goal": bool(reached),
+            "min_agent_distance": self._min_agent_distance(),
+        }
