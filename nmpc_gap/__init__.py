@@ -12,10 +12,22 @@ environment lives in :mod:`nmpc_gap.envs` and the CasADi-based calibration in
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
-
+from ._version import __version__
+from .aposteriori import SolutionCertificate, certify_solution
+from .arena import Scene, SceneDistribution, barrier, sample_scene
 from .certificates import CertificateError
+from .distance_field import DistanceField, distance_field
+from .extreme_value import (
+    ExtremeValueGapCertificate,
+    MinimumInterval,
+    evt_bound_gap,
+    minimum_interval,
+)
+from .fairness import FairnessEstimate, FairnessWarning, estimate_p
 from .gap import GapBatch, GapCertificate, bound_gap, bound_gap_batch
+from .mean_gap import MeanGapCertificate, mean_gap_bound
+from .mpc import MPCConfig, MPCSolution, PercentileMPC, WaypointProblem
+from .mpc_certificate import CalibrationCertificate, CertificateMismatchError
 from .percentile import (
     PercentileBatch,
     PercentileResult,
@@ -25,11 +37,7 @@ from .percentile import (
 from .repeated import RepeatedGapCertificate
 from .sample_size import confidence, epsilon_for, samples_needed
 from .spaces import Annulus, Box, Finite, Permutations, Space
-
-try:
-    __version__ = version("nmpc-gap")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+unknown"
+from .unicycle import lyapunov_control, unicycle_step
 
 __all__ = [
     "__version__",
@@ -51,4 +59,29 @@ __all__ = [
     "bound_gap_batch",
     "RepeatedGapCertificate",
     "CertificateError",
+    "Scene",
+    "SceneDistribution",
+    "sample_scene",
+    "barrier",
+    "DistanceField",
+    "distance_field",
+    "unicycle_step",
+    "lyapunov_control",
+    "MPCConfig",
+    "WaypointProblem",
+    "MPCSolution",
+    "PercentileMPC",
+    "CalibrationCertificate",
+    "CertificateMismatchError",
+    "certify_solution",
+    "SolutionCertificate",
+    "estimate_p",
+    "FairnessEstimate",
+    "FairnessWarning",
+    "evt_bound_gap",
+    "minimum_interval",
+    "ExtremeValueGapCertificate",
+    "MinimumInterval",
+    "mean_gap_bound",
+    "MeanGapCertificate",
 ]

@@ -1,0 +1,515 @@
+"""Percentile-sampling waypoint MPC of the paper's robot example (eqs. NMPC-A and NMPC-B).
+
+At state ``x_k`` the controller picks a waypoint ``w`` in the annulus
+``0.05 <= ||w - p_k|| <= 0.2`` (intersected with the workspace ``W``). A waypoint is feasible if
+the 5-step rollout ``x^j = f(x^{j-1}, U(x^{j-1}, w))`` of the unicycle under the Lyapunov
+controller keeps the barrier ``h(x^j) >= 0`` for ``j = 1..5`` (constraints (a)-(d)), with the
+other agents held at their current positions (the paper) or predicted at constant velocity.
+The augmented cost (NMPC-B) is ``J(w) = S(w)`` if feasible, else 100.
+
+:class:`WaypointProblem` is that problem as a vectorised ``cost`` / ``feasible`` / ``space``
+triple; :class:`PercentileMPC` solves it with the generic :func:`nmpc_gap.percentile_minimize`
+(the MPC is the optimiser applied to this problem, not a second implementation) and applies
+``u = U(x_k, w*)``.
+
+Ties: ``S = 0`` on the whole of a goal cell, so near a goal many sampled waypoints tie at cost 0
+and a fresh random choice each step can make the robot chatter at the goal's edge. Exact ties
+are resolved by preferring the waypoint nearest to the centre of a goal cell
+(:meth:`WaypointProblem.tie_break`), which pulls the robot into the goal.
+
+Fallback: when every sampled waypoint is infeasible the controller returns the documented safe
+action "stop and turn" — ``v = 0`` and ``omega = config.fallback_turn_rate`` — flagged
+``MPCSolution.fallback = True``. Standing still cannot drive the robot into an obstacle or out of
+``W``; turning changes the heading so the next step's rollouts differ.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ._validation import as_generator, check_positive_int
+from ._version import __version__
+from .arena import (
+    EDGE_TOLERANCE,
+    WORKSPACE_HIGH,
+    WORKSPACE_LOW,
+    Scene,
+    SceneDistribution,
+    barrier,
+)
+from .distance_field import distance_field
+from .mpc_certificate import CalibrationCertificate, config_hash
+from .percentile import PercentileResult, percentile_minimize
+from .spaces import Annulus
+from .unicycle import DT, U_HIGH, U_LOW, lyapunov_control
+
+__all__ = ["MPCConfig", "WaypointProblem", "MPCSolution", "PercentileMPC", "PREDICTIONS"]
+
+PREDICTIONS = ("static", "constant_velocity")
+KERNELS = ("auto", "numpy", "numba")
+
+
+@functools.cache
+def _numba_kernel() -> Any:
+    """The compiled feasibility kernel, or None when numba is not installed."""
+    try:
+        from ._mpc_numba import feasible_kernel
+    except ImportError:
+        return None
+    return feasible_kernel
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Settings of the percentile waypoint MPC; defaults are the paper's values."""
+
+    n_samples: int = 300
+    """N_p: waypoints sampled per control step (Theorem 1)."""
+
+    horizon: int = 5
+    """Rollout length in steps for constraints (a)-(d)."""
+
+    dt: float = DT
+    """Model time step, seconds (eq. unicycle_model)."""
+
+    r_min: float = 0.05
+    """Inner radius of the waypoint annulus, metres."""
+
+    r_max: float = 0.2
+    """Outer radius of the waypoint annulus, metres."""
+
+    infeasible_cost: float = 100.0
+    """Cost of a waypoint whose rollout violates h >= 0 (eq. NMPC-B)."""
+
+    barrier_margin: float = 0.18
+    """Agent separation margin in the barrier h, metres (eq. robotarium_barrier)."""
+
+    linear_gain: float = 0.8
+    """Gain of the Lyapunov controller's linear velocity."""
+
+    angular_gain: float = 3.0
+    """Gain of the Lyapunov controller's angular velocity."""
+
+    others_prediction: str = "static"
+    """How other agents move during the rollout: "static" (the paper) or "constant_velocity"."""
+
+    fallback_turn_rate: float = 1.0
+    """Angular velocity (rad/s) of the "stop and turn" fallback when no waypoint is feasible."""
+
+    def __post_init__(self) -> None:
+        check_positive_int("n_samples", self.n_samples)
+        check_positive_int("horizon", self.horizon)
+        for name in ("dt", "r_max", "infeasible_cost"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {v!r}")
+        for name in ("r_min", "barrier_margin", "linear_gain", "angular_gain"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+        if self.r_min > self.r_max:
+            raise ValueError(f"r_min must be <= r_max, got r_min={self.r_min}, r_max={self.r_max}")
+        if self.others_prediction not in PREDICTIONS:
+            raise ValueError(
+                f"others_prediction must be one of {PREDICTIONS}, got {self.others_prediction!r}"
+            )
+        if not (
+            math.isfinite(self.fallback_turn_rate)
+            and abs(self.fallback_turn_rate) <= float(U_HIGH[1])
+        ):
+            raise ValueError(
+                f"fallback_turn_rate must be in [-pi, pi], got {self.fallback_turn_rate!r}"
+            )
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _pose(name: str, value: Any) -> np.ndarray:
+    x = np.asarray(value, dtype=float).reshape(-1)
+    if x.shape != (3,) or not np.all(np.isfinite(x)):
+        raise ValueError(f"{name} must be a finite pose (x, y, heading), got {value!r}")
+    return x
+
+
+def _positions(name: str, value: Any) -> np.ndarray:
+    o = np.asarray(value, dtype=float)
+    if o.ndim == 1 and o.size == 0:
+        o = o.reshape(0, 2)
+    if o.ndim != 2 or o.shape[1] not in (2, 3) or not np.all(np.isfinite(o)):
+        raise ValueError(
+            f"{name} must be finite (m, 2) positions or (m, 3) poses, got shape {o.shape}"
+        )
+    return np.ascontiguousarray(o[:, :2])
+
+
+def _rollout_numpy(
+    wx: np.ndarray, wy: np.ndarray, state: np.ndarray, horizon: int, dt: float, kv: float, kw: float
+) -> np.ndarray:
+    """Rollout positions ``(H, 2, n)`` (x row, y row per step); see :meth:`WaypointProblem.rollout`.
+
+    The operation order is mirrored exactly by the optional compiled kernel
+    (:mod:`nmpc_gap._mpc_numba`), so both give the same floating-point results.
+    """
+    n = wx.shape[0]
+    vmax, wmax = float(U_HIGH[0]) * dt, float(U_HIGH[1]) * dt
+    out = np.empty((horizon, 2, n))
+    px, py, th = float(state[0]), float(state[1]), float(state[2])
+    cos_t, sin_t = math.cos(th), math.sin(th)
+    dx = wx - px
+    dy = wy - py
+    v = dx * cos_t
+    v += dy * sin_t
+    om = dy * cos_t
+    om -= dx * sin_t
+    v *= kv * dt  # v dt and omega dt: the step's displacement and turn
+    om *= kw * dt
+    np.clip(v, -vmax, vmax, out=v)
+    np.clip(om, -wmax, wmax, out=om)
+    x, y = out[0]
+    np.multiply(v, cos_t, out=x)
+    x += px
+    np.multiply(v, sin_t, out=y)
+    y += py
+    heading = om + th
+    tmp = np.empty(n)
+    for j in range(1, horizon):
+        C = np.cos(heading)
+        S = np.sin(heading)
+        np.subtract(wx, x, out=dx)
+        np.subtract(wy, y, out=dy)
+        np.multiply(dx, C, out=v)
+        np.multiply(dy, S, out=tmp)
+        v += tmp
+        np.multiply(dy, C, out=om)
+        np.multiply(dx, S, out=tmp)
+        om -= tmp
+        v *= kv * dt
+        om *= kw * dt
+        np.clip(v, -vmax, vmax, out=v)
+        np.clip(om, -wmax, wmax, out=om)
+        nx_, ny_ = out[j]
+        np.multiply(v, C, out=nx_)
+        nx_ += x
+        np.multiply(v, S, out=ny_)
+        ny_ += y
+        x, y = nx_, ny_
+        heading += om
+    return out
+
+
+class WaypointProblem:
+    """One MPC step as a vectorised optimisation problem (eq. NMPC-B).
+
+    Parameters
+    ----------
+    scene : Scene
+        Obstacles and goals (agents' poses in it are ignored; pass the current ones).
+    state : array_like (3,)
+        Current pose ``x_k`` of the controlled robot.
+    others : array_like (m, 2) or (m, 3), optional
+        Current positions (or poses) of the uncontrolled agents; default: the scene's.
+    config : MPCConfig, optional
+    others_velocity : array_like (m, 2), optional
+        Planar velocities for ``others_prediction="constant_velocity"`` (zero if omitted).
+    kernel : {"auto", "numpy", "numba"}
+        Implementation of :meth:`feasible`: the numpy reference, or the optional compiled kernel
+        (same results, ~10x faster); "auto" uses numba when it is installed.
+
+    Attributes
+    ----------
+    space : Annulus
+        ``{w : r_min <= ||w - p_k|| <= r_max} ∩ W``, sampled uniformly in area.
+    """
+
+    def __init__(
+        self,
+        scene: Scene,
+        state: Any,
+        others: Any = None,
+        config: MPCConfig | None = None,
+        *,
+        others_velocity: Any = None,
+        kernel: str = "auto",
+    ) -> None:
+        if kernel not in KERNELS:
+            raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
+        self._kernel = None if kernel == "numpy" else _numba_kernel()
+        if kernel == "numba" and self._kernel is None:
+            raise ImportError("kernel='numba' needs numba: pip install 'nmpc-gap[fast]'")
+        if not isinstance(scene, Scene):
+            raise TypeError(f"scene must be a Scene, got {type(scene).__name__}")
+        self.scene = scene
+        self.config = config if config is not None else MPCConfig()
+        self.state = _pose("state", state)
+        self.others = _positions("others", scene.other_positions if others is None else others)
+        c = self.config
+        m = self.others.shape[0]
+        vel = np.zeros((m, 2))
+        if c.others_prediction == "constant_velocity" and others_velocity is not None:
+            vel = _positions("others_velocity", others_velocity)
+            if vel.shape != (m, 2):
+                raise ValueError(f"others_velocity must have shape ({m}, 2), got {vel.shape}")
+        steps = c.dt * np.arange(1, c.horizon + 1)
+        self.others_trajectory = self.others + steps[:, None, None] * vel
+        """Predicted other-agent positions at rollout steps 1..H, ``(H, m, 2)``."""
+        # static others need no per-step copy: (m, 2) broadcasts against every rollout step
+        self._others_at = self.others if not vel.any() else self.others_trajectory[:, None]
+        self.space = Annulus(
+            self.state[:2], c.r_min, c.r_max, bounds=(WORKSPACE_LOW, WORKSPACE_HIGH)
+        )
+        self.field = distance_field(scene)
+        self._heading = complex(math.cos(self.state[2]), math.sin(self.state[2]))
+        self._goal_centres = np.array([scene.cell_center(r, col) for r, col in scene.goals])
+
+    # ------------------------------------------------------------------ model
+    def rollout(self, waypoints: np.ndarray) -> np.ndarray:
+        """Positions ``p^1..p^H`` of the closed-loop rollout for each waypoint, ``(H, n, 2)``.
+
+        Constraints (a), (b), (d): ``x^j = f(x^{j-1}, U(x^{j-1}, w))``, ``x^0 = x_k``, with the
+        Lyapunov controller written without atan2: ``d cos(phi - theta) = dx cos(theta) +
+        dy sin(theta)`` and ``d sin(phi - theta) = dy cos(theta) - dx sin(theta)``. Equals
+        :func:`lyapunov_control` + :func:`unicycle_step` to rounding (tested), in a few in-place
+        numpy calls per step.
+        """
+        c = self.config
+        W = np.asarray(waypoints, dtype=float)
+        return _rollout_numpy(
+            W[:, 0], W[:, 1], self.state, c.horizon, c.dt, c.linear_gain, c.angular_gain
+        ).transpose(0, 2, 1)
+
+    def feasible(self, waypoints: np.ndarray) -> np.ndarray:
+        """Constraint (c): ``h(x^j) >= 0`` for ``j = 1..H`` along each rollout, ``(n,)`` bool."""
+        if self._kernel is not None:
+            return self._feasible_compiled(np.asarray(waypoints, dtype=float))
+        P = self.rollout(waypoints)
+        h = barrier(P, self.scene, self._others_at, self.config.barrier_margin)
+        return np.all(h >= 0.0, axis=0)
+
+    def _feasible_compiled(self, W: np.ndarray) -> np.ndarray:
+        c = self.config
+        sc = self.scene
+        w, h = sc.cell_size
+        out = np.empty(W.shape[0], dtype=bool)
+        self._kernel(
+            np.ascontiguousarray(W[:, 0]),
+            np.ascontiguousarray(W[:, 1]),
+            self.state,
+            c.horizon,
+            c.dt,
+            c.linear_gain,
+            c.angular_gain,
+            float(U_HIGH[0]) * c.dt,
+            float(U_HIGH[1]) * c.dt,
+            self.others_trajectory,
+            c.barrier_margin,
+            sc._padded_masks[0],
+            float(WORKSPACE_LOW[0]),
+            float(WORKSPACE_LOW[1]),
+            float(WORKSPACE_HIGH[0]),
+            float(WORKSPACE_HIGH[1]),
+            w,
+            h,
+            EDGE_TOLERANCE / w,
+            EDGE_TOLERANCE / h,
+            out,
+        )
+        return out
+
+    def cost(self, waypoints: np.ndarray) -> np.ndarray:
+        """Augmented cost of eq. (NMPC-B): ``S(w)`` if feasible, else ``infeasible_cost``."""
+        W = np.asarray(waypoints, dtype=float)
+        ok = self.feasible(W)
+        return np.where(ok, self.field(W), self.config.infeasible_cost)
+
+    def tie_break(self, waypoints: np.ndarray) -> np.ndarray:
+        """Score among exactly tied costs: distance to the nearest goal-cell centre."""
+        d = waypoints[:, None, :] - self._goal_centres[None, :, :]
+        return np.min(np.einsum("nkj,nkj->nk", d, d), axis=1)
+
+    def control(self, waypoint: Any) -> np.ndarray:
+        """``u = U(x_k, w)``, the input applied for waypoint ``w``."""
+        return lyapunov_control(
+            self.state,
+            np.asarray(waypoint, dtype=float),
+            linear_gain=self.config.linear_gain,
+            angular_gain=self.config.angular_gain,
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class MPCSolution:
+    """One control step of :class:`PercentileMPC`.
+
+    Attributes
+    ----------
+    waypoint : ndarray (2,)
+        Chosen waypoint ``w*_k`` (the robot's own position for a fallback).
+    control : ndarray (2,)
+        Input ``(v, omega)`` to apply, inside ``U``.
+    cost : float
+        ``J(w*)`` (``infeasible_cost`` when no sample was feasible).
+    feasible : bool
+        Whether ``w*`` satisfies the rollout constraints.
+    fallback : bool
+        True when no sampled waypoint was feasible and "stop and turn" was returned.
+    result : PercentileResult
+        The sampled waypoints and their costs (``I_1``).
+    gap_bound, epsilon, confidence : float or None
+        From an attached calibration certificate: ``J(w*) - J* <= gap_bound`` with probability
+        ``1 - epsilon`` at the certificate's ``confidence`` (Theorem 3); None without one.
+    """
+
+    waypoint: np.ndarray
+    control: np.ndarray
+    cost: float
+    feasible: bool
+    fallback: bool
+    result: PercentileResult
+    gap_bound: float | None = None
+    epsilon: float | None = None
+    confidence: float | None = None
+
+
+@dataclass
+class PercentileMPC:
+    """The percentile-sampling waypoint MPC (eqs. NMPC-A/B) with optional run-time certificate.
+
+    Parameters
+    ----------
+    config : MPCConfig, optional
+        Controller settings (paper defaults).
+    scene_distribution : SceneDistribution, optional
+        The environment distribution this controller is deployed on; recorded in the
+        configuration a calibration certificate must match.
+    rng : int, Generator or None
+        Default randomness for :meth:`solve` / :meth:`act`.
+
+    Examples
+    --------
+    >>> from nmpc_gap import PercentileMPC, sample_scene
+    >>> scene = sample_scene(0)
+    >>> sol = PercentileMPC(rng=0).solve(scene.agent, scene)
+    >>> sol.control.shape
+    (2,)
+    """
+
+    config: MPCConfig = field(default_factory=MPCConfig)
+    scene_distribution: SceneDistribution = field(default_factory=SceneDistribution)
+    rng: Any = None
+    certificate: CalibrationCertificate | None = None
+    kernel: str = "auto"
+    """Feasibility implementation, see :class:`WaypointProblem` (not part of the certified
+    configuration: both kernels give the same results)."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.config, MPCConfig):
+            raise TypeError(f"config must be an MPCConfig, got {type(self.config).__name__}")
+        self._rng = as_generator(self.rng)
+        self.last_solution: MPCSolution | None = None
+        if self.certificate is not None:
+            self.attach(self.certificate)
+
+    # ------------------------------------------------------------- certificates
+    def configuration(self) -> dict[str, Any]:
+        """What a calibration certificate for this controller must have been made for."""
+        return {
+            "mpc": self.config.to_dict(),
+            "scene_distribution": self.scene_distribution.to_dict(),
+            "package_version": __version__,
+        }
+
+    def config_hash(self) -> str:
+        return config_hash(self.configuration())
+
+    def attach(self, certificate: CalibrationCertificate | str | os.PathLike[str]) -> None:
+        """Attach a calibration certificate (object or JSON path); refuse a mismatched one."""
+        cert = certificate
+        if not isinstance(cert, CalibrationCertificate):
+            cert = CalibrationCertificate.from_json(certificate)
+        cert.check_usable()
+        cert.check_matches(self.configuration())
+        self.certificate = cert
+
+    @classmethod
+    def from_certificate(
+        cls,
+        path: str | os.PathLike[str],
+        *,
+        scene_distribution: SceneDistribution | None = None,
+        rng: Any = None,
+        kernel: str = "auto",
+    ) -> PercentileMPC:
+        """Controller configured as the certificate says (checked against the hash)."""
+        cert = CalibrationCertificate.from_json(path)
+        cfg = MPCConfig(**cert.config["mpc"])
+        params = {k: v for k, v in cert.config["scene_distribution"].items() if k != "kind"}
+        dist = scene_distribution or SceneDistribution(**params)
+        mpc = cls(config=cfg, scene_distribution=dist, rng=rng, kernel=kernel)
+        mpc.attach(cert)
+        return mpc
+
+    # ------------------------------------------------------------------ solving
+    def problem(
+        self, state: Any, scene: Scene, others: Any = None, *, others_velocity: Any = None
+    ) -> WaypointProblem:
+        return WaypointProblem(
+            scene, state, others, self.config, others_velocity=others_velocity, kernel=self.kernel
+        )
+
+    def solve(
+        self,
+        state: Any,
+        scene: Scene,
+        others: Any = None,
+        rng: int | np.random.Generator | None = None,
+        *,
+        others_velocity: Any = None,
+    ) -> MPCSolution:
+        """Pick a waypoint by percentile optimisation and return the control to apply."""
+        prob = self.problem(state, scene, others, others_velocity=others_velocity)
+        g = self._rng if rng is None else as_generator(rng)
+        res = percentile_minimize(
+            prob.cost, prob.space, self.config.n_samples, rng=g, tie_break=prob.tie_break
+        )
+        feasible = res.cost < self.config.infeasible_cost
+        if feasible:
+            waypoint = res.x
+            control = prob.control(waypoint)
+        else:
+            waypoint = prob.state[:2].copy()
+            control = np.array([0.0, self.config.fallback_turn_rate])
+        cert = self.certificate
+        sol = MPCSolution(
+            waypoint=waypoint,
+            control=np.clip(control, U_LOW, U_HIGH),
+            cost=float(res.cost),
+            feasible=bool(feasible),
+            fallback=not feasible,
+            result=res,
+            gap_bound=None if cert is None else cert.bound,
+            epsilon=None if cert is None else cert.epsilon,
+            confidence=None if cert is None else cert.confidence,
+        )
+        self.last_solution = sol
+        return sol
+
+    def act(self, observation: dict[str, Any], info: dict[str, Any]) -> np.ndarray:
+        """Control for a ``nmpc_gap/UnicycleGrid-v0`` observation and its ``info``."""
+        try:
+            scene = info["scene"]
+            state = observation["agent"]
+            others = observation["others"]
+        except (KeyError, TypeError):
+            raise ValueError(
+                "act needs the environment's observation (keys 'agent', 'others') "
+                "and info (key 'scene')"
+            ) from None
+        vel = info.get("others_velocity")
+        return self.solve(state, scene, others, others_velocity=vel).control
