@@ -14,44 +14,55 @@ import math
 import numba
 import numpy as np
 
+PARAMS = (
+    "x",
+    "y",
+    "heading",
+    "horizon",
+    "dt",
+    "linear_gain",
+    "angular_gain",
+    "v_max_dt",
+    "omega_max_dt",
+    "margin",
+    "low_x",
+    "low_y",
+    "high_x",
+    "high_y",
+    "cell_w",
+    "cell_h",
+    "tol_x",
+    "tol_y",
+)
+"""Order of the packed float parameters of :func:`feasible_kernel` (one array: cheap dispatch)."""
+
 
 @numba.njit(cache=True, fastmath=False, nogil=True)
 def feasible_kernel(
-    wx: np.ndarray,
-    wy: np.ndarray,
-    state: np.ndarray,
-    horizon: int,
-    dt: float,
-    kv: float,
-    kw: float,
-    vmax: float,
-    wmax: float,
-    others: np.ndarray,  # (H, m, 2)
-    margin: float,
+    W: np.ndarray,  # (n, 2) waypoints
+    params: np.ndarray,  # see PARAMS
+    others: np.ndarray,  # (H, m, 2) predicted other-agent positions
     pad: np.ndarray,  # (rows + 2, cols + 2) bool obstacle mask with a False border
-    low_x: float,
-    low_y: float,
-    high_x: float,
-    high_y: float,
-    cell_w: float,
-    cell_h: float,
-    tol_x: float,
-    tol_y: float,
-    out: np.ndarray,
+    out: np.ndarray,  # (n,) bool
 ) -> None:
-    n = wx.shape[0]
+    px0, py0, th0, h_f, dt, kv, kw, vmax, wmax, margin = params[:10]
+    low_x, low_y, high_x, high_y, cell_w, cell_h, tol_x, tol_y = params[10:18]
+    horizon = int(h_f)
+    n = W.shape[0]
     rows = pad.shape[0] - 2
     cols = pad.shape[1] - 2
     m = others.shape[1]
-    px0, py0, th0 = state[0], state[1], state[2]
     cos0, sin0 = math.cos(th0), math.sin(th0)
     for i in range(n):
         x, y, c, s = px0, py0, cos0, sin0
         heading = th0
         ok = True
         for j in range(horizon):
-            dx = wx[i] - x
-            dy = wy[i] - y
+            if j > 0:  # the heading of step j (cos/sin of the last update are never needed)
+                c = math.cos(heading)
+                s = math.sin(heading)
+            dx = W[i, 0] - x
+            dy = W[i, 1] - y
             v = (dx * c + dy * s) * (kv * dt)
             om = (dy * c - dx * s) * (kw * dt)
             v = min(max(v, -vmax), vmax)
@@ -59,8 +70,6 @@ def feasible_kernel(
             x = v * c + x
             y = v * s + y
             heading = heading + om
-            c = math.cos(heading)
-            s = math.sin(heading)
             # barrier: outside W or in an (open) obstacle -> h = -5
             if not (low_x <= x <= high_x and low_y <= y <= high_y):
                 ok = False

@@ -271,17 +271,28 @@ class DistanceField:
         P = np.asarray(points, dtype=float)
         if P.ndim == 0 or P.shape[-1] != 2:
             raise ValueError(f"points must have shape (..., 2), got shape {P.shape}")
-        if not np.isfinite(P).all():
-            raise ValueError("points must be finite (got NaN or inf)")
         nx, ny = self.xs.size, self.ys.size
-        x0, y0 = self.xs[0], self.ys[0]
-        sx = (nx - 1) / (self.xs[-1] - x0)
-        sy = (ny - 1) / (self.ys[-1] - y0)
-        u = (np.clip(P[..., 0], x0, self.xs[-1]) - x0) * sx
-        v = (np.clip(P[..., 1], y0, self.ys[-1]) - y0) * sy
+        x0, y0, x1, y1 = self.xs[0], self.ys[0], self.xs[-1], self.ys[-1]
+        sx = (nx - 1) / (x1 - x0)
+        sy = (ny - 1) / (y1 - y0)
+        # clip to W with maximum/minimum (np.clip's wrapper costs more than the work here)
+        u = np.maximum(P[..., 0], x0, out=np.empty(P.shape[:-1]))
+        np.minimum(u, x1, out=u)
+        u -= x0
+        u *= sx
+        v = np.maximum(P[..., 1], y0, out=np.empty(P.shape[:-1]))
+        np.minimum(v, y1, out=v)
+        v -= y0
+        v *= sy
+        if not (
+            np.isfinite(np.add.reduce(u, axis=None)) and np.isfinite(np.add.reduce(v, axis=None))
+        ):
+            raise ValueError("points must be finite (got NaN or inf)")
         i = np.minimum(u.astype(np.intp), nx - 2)
         j = np.minimum(v.astype(np.intp), ny - 2)
-        return i, j, u - i, v - j, sx, sy
+        u -= i
+        v -= j
+        return i, j, u, v, sx, sy
 
     def __call__(self, points: Any) -> np.ndarray:
         """``S`` at ``points`` (..., 2) -> (...,): bilinear on the lattice, ``W``-clipped."""

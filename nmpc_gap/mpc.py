@@ -47,12 +47,35 @@ from .distance_field import distance_field
 from .mpc_certificate import CalibrationCertificate, config_hash
 from .percentile import PercentileResult, percentile_minimize
 from .spaces import Annulus
-from .unicycle import DT, U_HIGH, U_LOW, lyapunov_control
+from .unicycle import DT, U_HIGH, U_LOW
 
 __all__ = ["MPCConfig", "WaypointProblem", "MPCSolution", "PercentileMPC", "PREDICTIONS"]
 
 PREDICTIONS = ("static", "constant_velocity")
 KERNELS = ("auto", "numpy", "numba")
+
+
+@dataclass(frozen=True, eq=False)
+class _Layout:
+    """Per-layout data shared by every MPC step in the same obstacles/goals (cached)."""
+
+    field: Any
+    goal_centres: np.ndarray
+    pad: np.ndarray
+    cell: tuple[float, float]
+
+
+@functools.lru_cache(maxsize=256)
+def _layout_cached(obstacles: tuple, goals: tuple, grid_shape: tuple) -> _Layout:
+    scene = Scene(
+        obstacles=obstacles, goals=goals, agent=(0.0, 0.0, 0.0), others=(), grid_shape=grid_shape
+    )
+    centres = np.array([scene.cell_center(r, c) for r, c in goals]).reshape(-1, 2)
+    return _Layout(distance_field(scene), centres, scene._padded_masks[0], scene.cell_size)
+
+
+def _layout(scene: Scene) -> _Layout:
+    return _layout_cached(scene.obstacles, scene.goals, scene.grid_shape)
 
 
 @functools.cache
@@ -261,12 +284,13 @@ class WaypointProblem:
         """Predicted other-agent positions at rollout steps 1..H, ``(H, m, 2)``."""
         # static others need no per-step copy: (m, 2) broadcasts against every rollout step
         self._others_at = self.others if not vel.any() else self.others_trajectory[:, None]
-        self.space = Annulus(
-            self.state[:2], c.r_min, c.r_max, bounds=(WORKSPACE_LOW, WORKSPACE_HIGH)
-        )
-        self.field = distance_field(scene)
-        self._heading = complex(math.cos(self.state[2]), math.sin(self.state[2]))
-        self._goal_centres = np.array([scene.cell_center(r, col) for r, col in scene.goals])
+        if not scene.in_workspace(self.state[:2]):
+            raise ValueError(f"state must lie in the workspace W, got {self.state.tolist()}")
+        # the pose is in W and the radii are checked by MPCConfig: no re-validation needed
+        self.space = Annulus._trusted(self.state, c.r_min, c.r_max, WORKSPACE_LOW, WORKSPACE_HIGH)
+        lay = _layout(scene)
+        self.field = lay.field
+        self._layout = lay
 
     # ------------------------------------------------------------------ model
     def rollout(self, waypoints: np.ndarray) -> np.ndarray:
@@ -294,32 +318,14 @@ class WaypointProblem:
 
     def _feasible_compiled(self, W: np.ndarray) -> np.ndarray:
         c = self.config
-        sc = self.scene
-        w, h = sc.cell_size
+        w, h = self._layout.cell
+        params = np.array([
+            *self.state, c.horizon, c.dt, c.linear_gain, c.angular_gain,
+            float(U_HIGH[0]) * c.dt, float(U_HIGH[1]) * c.dt, c.barrier_margin,
+            *WORKSPACE_LOW, *WORKSPACE_HIGH, w, h, EDGE_TOLERANCE / w, EDGE_TOLERANCE / h,
+        ])  # fmt: skip
         out = np.empty(W.shape[0], dtype=bool)
-        self._kernel(
-            np.ascontiguousarray(W[:, 0]),
-            np.ascontiguousarray(W[:, 1]),
-            self.state,
-            c.horizon,
-            c.dt,
-            c.linear_gain,
-            c.angular_gain,
-            float(U_HIGH[0]) * c.dt,
-            float(U_HIGH[1]) * c.dt,
-            self.others_trajectory,
-            c.barrier_margin,
-            sc._padded_masks[0],
-            float(WORKSPACE_LOW[0]),
-            float(WORKSPACE_LOW[1]),
-            float(WORKSPACE_HIGH[0]),
-            float(WORKSPACE_HIGH[1]),
-            w,
-            h,
-            EDGE_TOLERANCE / w,
-            EDGE_TOLERANCE / h,
-            out,
-        )
+        self._kernel(np.ascontiguousarray(W), params, self.others_trajectory, self._layout.pad, out)
         return out
 
     def cost(self, waypoints: np.ndarray) -> np.ndarray:
@@ -330,17 +336,20 @@ class WaypointProblem:
 
     def tie_break(self, waypoints: np.ndarray) -> np.ndarray:
         """Score among exactly tied costs: distance to the nearest goal-cell centre."""
-        d = waypoints[:, None, :] - self._goal_centres[None, :, :]
+        d = waypoints[:, None, :] - self._layout.goal_centres[None, :, :]
         return np.min(np.einsum("nkj,nkj->nk", d, d), axis=1)
 
     def control(self, waypoint: Any) -> np.ndarray:
-        """``u = U(x_k, w)``, the input applied for waypoint ``w``."""
-        return lyapunov_control(
-            self.state,
-            np.asarray(waypoint, dtype=float),
-            linear_gain=self.config.linear_gain,
-            angular_gain=self.config.angular_gain,
+        """``u = U(x_k, w)`` for waypoint ``w``: the rollout's first step (equal to
+        :func:`lyapunov_control` to rounding, tested)."""
+        c = self.config
+        dx = float(waypoint[0]) - self.state[0]
+        dy = float(waypoint[1]) - self.state[1]
+        cos_t, sin_t = math.cos(self.state[2]), math.sin(self.state[2])
+        u = np.array(
+            [(dx * cos_t + dy * sin_t) * c.linear_gain, (dy * cos_t - dx * sin_t) * c.angular_gain]
         )
+        return np.clip(u, U_LOW, U_HIGH, out=u)
 
 
 @dataclass(frozen=True, eq=False)

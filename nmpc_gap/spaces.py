@@ -162,6 +162,28 @@ class Annulus:
         object.__setattr__(self, "r_max", r_max)
         object.__setattr__(self, "bounds", b)
 
+    @classmethod
+    def _trusted(
+        cls, center: np.ndarray, r_min: float, r_max: float, low: np.ndarray, high: np.ndarray
+    ) -> Annulus:
+        """Construct without validation (hot paths whose arguments are valid by construction,
+        e.g. the MPC's waypoint set around a pose inside ``[low, high]``)."""
+        self = object.__new__(cls)
+        c = np.array(center[:2], dtype=float)
+        c.setflags(write=False)
+        clipped = bool(
+            c[0] - r_max < low[0]
+            or c[1] - r_max < low[1]
+            or c[0] + r_max > high[0]
+            or c[1] + r_max > high[1]
+        )
+        object.__setattr__(self, "center", c)
+        object.__setattr__(self, "r_min", float(r_min))
+        object.__setattr__(self, "r_max", float(r_max))
+        object.__setattr__(self, "bounds", (low, high))
+        object.__setattr__(self, "_clipped", clipped)
+        return self
+
     @property
     def dim(self) -> int:
         return 2
