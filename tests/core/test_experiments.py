@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
 import json
 import math
@@ -191,13 +190,12 @@ def test_unknown_target_exit_code_2(tmp_path, capsys):
     assert not (tmp_path / "REPRODUCTION.md").exists()
 
 
-@pytest.mark.parametrize("target", ["nmpc", "bounds"])
-def test_missing_target_module_is_a_clear_error(target, tmp_path, capsys):
-    if importlib.util.find_spec(f"nmpc_gap.experiments.{target}") is not None:
-        pytest.skip(f"nmpc_gap.experiments.{target} exists now")
-    assert main(["reproduce", target, "--out", str(tmp_path)]) == 2
+def test_missing_target_module_is_a_clear_error(tmp_path, monkeypatch, capsys):
+    # a known target whose module is not installed (e.g. a plug-in not built yet)
+    monkeypatch.setattr(reproduce, "TARGETS", (*reproduce.TARGETS, "fake_missing"))
+    assert main(["reproduce", "fake_missing", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
-    assert f"'{target}'" in err and "not available" in err
+    assert "'fake_missing'" in err and "not available" in err
 
 
 def test_all_runs_available_targets_and_skips_missing(tmp_path, monkeypatch, capsys):
