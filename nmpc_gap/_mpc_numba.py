@@ -1,7 +1,8 @@
 """Optional compiled kernel for :meth:`nmpc_gap.mpc.WaypointProblem.feasible` (numba).
 
-It fuses the rollout of :func:`nmpc_gap.mpc._rollout_numpy` and the barrier test of
-:func:`nmpc_gap.arena.barrier` (``h >= 0`` at every step) into one loop over waypoints, with the
+It fuses the waypoint's own free-space test, the rollout of :func:`nmpc_gap.mpc._rollout_numpy`
+and the barrier test of :func:`nmpc_gap.arena.barrier` (``h >= 0`` at every step) into one loop
+over waypoints, with the
 same floating-point operations in the same order, so it returns the same feasibility mask as
 the numpy path (checked by the test suite on many random problems). The numpy path is the
 reference and stays the default when numba is not installed (``pip install nmpc-gap[fast]``).
@@ -37,6 +38,30 @@ PARAMS = (
 """Order of the packed float parameters of :func:`feasible_kernel` (one array: cheap dispatch)."""
 
 
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _in_obstacle(
+    x: float,
+    y: float,
+    pad: np.ndarray,
+    low_x: float,
+    low_y: float,
+    cell_w: float,
+    cell_h: float,
+    tol_x: float,
+    tol_y: float,
+) -> bool:
+    """:meth:`nmpc_gap.arena.Scene.in_obstacle` for one point, same arithmetic."""
+    rows = pad.shape[0] - 2
+    cols = pad.shape[1] - 2
+    ux = (x - low_x) / cell_w
+    uy = (y - low_y) / cell_h
+    c_lo = int(min(max(math.floor(ux - tol_x), -1.0), float(cols))) + 1
+    c_hi = int(min(max(math.floor(ux + tol_x), -1.0), float(cols))) + 1
+    r_lo = int(min(max(math.floor(uy - tol_y), -1.0), float(rows))) + 1
+    r_hi = int(min(max(math.floor(uy + tol_y), -1.0), float(rows))) + 1
+    return pad[r_lo, c_lo] and pad[r_lo, c_hi] and pad[r_hi, c_lo] and pad[r_hi, c_hi]
+
+
 @numba.njit(cache=True, fastmath=False, nogil=True)
 def feasible_kernel(
     W: np.ndarray,  # (n, 2) waypoints
@@ -49,11 +74,13 @@ def feasible_kernel(
     low_x, low_y, high_x, high_y, cell_w, cell_h, tol_x, tol_y = params[10:18]
     horizon = int(h_f)
     n = W.shape[0]
-    rows = pad.shape[0] - 2
-    cols = pad.shape[1] - 2
     m = others.shape[1]
     cos0, sin0 = math.cos(th0), math.sin(th0)
     for i in range(n):
+        # a waypoint inside an obstacle has no shortest path: S is undefined there
+        if _in_obstacle(W[i, 0], W[i, 1], pad, low_x, low_y, cell_w, cell_h, tol_x, tol_y):
+            out[i] = False
+            continue
         x, y, c, s = px0, py0, cos0, sin0
         heading = th0
         ok = True
@@ -74,13 +101,7 @@ def feasible_kernel(
             if not (low_x <= x <= high_x and low_y <= y <= high_y):
                 ok = False
                 break
-            ux = (x - low_x) / cell_w
-            uy = (y - low_y) / cell_h
-            c_lo = int(min(max(math.floor(ux - tol_x), -1.0), float(cols))) + 1
-            c_hi = int(min(max(math.floor(ux + tol_x), -1.0), float(cols))) + 1
-            r_lo = int(min(max(math.floor(uy - tol_y), -1.0), float(rows))) + 1
-            r_hi = int(min(max(math.floor(uy + tol_y), -1.0), float(rows))) + 1
-            if pad[r_lo, c_lo] and pad[r_lo, c_hi] and pad[r_hi, c_lo] and pad[r_hi, c_hi]:
+            if _in_obstacle(x, y, pad, low_x, low_y, cell_w, cell_h, tol_x, tol_y):
                 ok = False
                 break
             if m > 0:

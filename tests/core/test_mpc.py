@@ -40,7 +40,22 @@ def test_cost_is_S_where_feasible_else_100():
     np.testing.assert_array_equal(J[~ok], 100.0)
     np.testing.assert_allclose(J[ok], prob.field(W[ok]))
     h = barrier(_reference_rollout(np.array(scene.agent), W, 5), scene, prob.others, 0.18)
-    np.testing.assert_array_equal(ok, (h >= 0).all(axis=0))
+    np.testing.assert_array_equal(ok, (h >= 0).all(axis=0) & ~scene.in_obstacle(W))
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "numba"])
+def test_waypoint_inside_an_obstacle_is_infeasible(kernel):
+    pytest.importorskip("numba")
+    # robot in cell (2, 3) facing the obstacle cell (2, 4) to its right, 4 cm from its edge;
+    # the waypoint 1.5 cm inside the obstacle: the 5-step rollout stays out (it moves ~7 mm)
+    scene = Scene(obstacles=((2, 4),), goals=((2, 7),), agent=(-0.04, 0.0, 0.0), others=())
+    prob = WaypointProblem(scene, scene.agent, kernel=kernel)
+    inside = np.array([[0.015, 0.0]])
+    assert scene.in_obstacle(inside).all()
+    assert (barrier(prob.rollout(inside), scene, np.zeros((0, 2))) >= 0).all()
+    np.testing.assert_array_equal(prob.cost(inside), 100.0)
+    outside = np.array([[-0.1, 0.1]])
+    assert prob.cost(outside)[0] < 100.0
 
 
 def test_annulus_space():
