@@ -1,0 +1,121 @@
+"""``nmpc-gap simulate``: closed-loop episodes of the percentile MPC in the robot arena.
+
+Runs :func:`nmpc_gap.simulation.simulate` (episodes seeded from ``SeedSequence(--seed)``) in
+``nmpc_gap/UnicycleGrid-v0``, prints success rate, collisions, mean steps to goal, per-step solve
+time percentiles and the fallback count, and optionally writes the summary as JSON (``--json``)
+and an animation of one episode (``--gif``). Registration imports nothing heavy: gymnasium and
+matplotlib are imported when the command runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _nonnegative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "simulate",
+        help="closed-loop episodes of the percentile MPC in nmpc_gap/UnicycleGrid-v0",
+        description="Run the percentile waypoint MPC in the paper's robot arena for N seeded "
+        "episodes and report success rate, collisions (obstacle entries, agent collisions "
+        "while a feasible waypoint existed, collisions during fallback steps), mean steps to "
+        "goal, per-step solve-time percentiles and fallback steps. Episode i uses child i of "
+        "numpy.random.SeedSequence(SEED) for the scene, the other robots and the sampling.",
+    )
+    p.add_argument("--episodes", type=_positive_int, default=200,
+                   help="number of episodes (default: 200)")
+    p.add_argument("--seed", type=_nonnegative_int, default=0, help="root seed (default: 0)")
+    p.add_argument("--samples", type=_positive_int, default=None,
+                   help="waypoints sampled per step, N_p (default: 300, or the certificate's)")
+    p.add_argument("--certificate", type=pathlib.Path, default=None, metavar="PATH",
+                   help="calibration certificate JSON to attach (configures the controller; a "
+                   "certificate for another configuration is refused)")
+    p.add_argument("--others", type=_nonnegative_int, default=None, metavar="M",
+                   help="number of uncontrolled robots (default: the environment's, 1)")
+    p.add_argument("--max-steps", type=_positive_int, default=None, metavar="K",
+                   help="stop each episode after K steps (default: the environment's 1500)")
+    p.add_argument("--json", type=pathlib.Path, default=None, metavar="PATH",
+                   help="write the summary as JSON")
+    p.add_argument("--per-episode", action="store_true",
+                   help="include every episode's outcome in the JSON")
+    p.add_argument("--gif", type=pathlib.Path, default=None, metavar="PATH",
+                   help="write an animation of one episode (see --gif-episode)")
+    p.add_argument("--gif-episode", type=_nonnegative_int, default=0, metavar="I",
+                   help="episode index to animate (default: 0; replayed with its own seed)")
+    p.add_argument("--gif-every", type=_positive_int, default=3, metavar="K",
+                   help="animate every K-th step (default: 3)")
+    p.add_argument("--gif-max-frames", type=_positive_int, default=300, metavar="F",
+                   help="at most F frames; K grows to fit (default: 300)")
+    p.add_argument("--no-progress", dest="progress", action="store_false",
+                   help="do not show the progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from ..mpc import MPCConfig
+    from ..simulation import build_controller, episode_seeds, make_env, run_episode, simulate
+
+    if args.gif is not None and args.gif_episode >= args.episodes:
+        raise ValueError(f"--gif-episode must be < --episodes ({args.episodes}), got "
+                         f"{args.gif_episode}")
+    env_kwargs = {} if args.others is None else {"n_others": args.others}
+    config = None
+    if args.samples is not None:
+        if args.certificate is not None:
+            from ..mpc_certificate import CalibrationCertificate
+
+            cert = CalibrationCertificate.from_json(args.certificate)
+            config = dataclasses.replace(MPCConfig(**cert.config["mpc"]),
+                                         n_samples=args.samples)
+        else:
+            config = MPCConfig(n_samples=args.samples)
+    mpc = build_controller(config, args.certificate, env_kwargs)
+    summary = simulate(args.episodes, args.seed, mpc=mpc, env_kwargs=env_kwargs,
+                       max_steps=args.max_steps, progress=args.progress)
+    print(summary.format())
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(summary.to_dict(per_episode=args.per_episode),
+                                        indent=2) + "\n")
+        print(f"summary written to {args.json}")
+    if args.gif is not None:
+        from ..animation import save_episode_gif
+
+        env = make_env(mpc, **env_kwargs)
+        try:
+            seed = episode_seeds(args.seed, args.episodes)[args.gif_episode]
+            result = run_episode(mpc, env, seed=seed, record=True, max_steps=args.max_steps,
+                                 index=args.gif_episode)
+        finally:
+            env.close()
+        frames = save_episode_gif(result, args.gif, every=args.gif_every,
+                                  max_frames=args.gif_max_frames)
+        print(f"animation of episode {args.gif_episode} ({result.steps} steps, "
+              f"{result.termination}, {frames} frames) written to {args.gif}")
+    sys.stdout.flush()
+    return 0
