@@ -10,6 +10,7 @@ min_prob) is the unknown probability mass of decisions whose variance exceeds th
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -185,6 +186,7 @@ class GapCertificate(SerializableCertificate):
         "reference_value": "float?",
         "fairness_samples": "int?",
     }
+
     @property
     def fairness_supported(self) -> bool | None:
         """``epsilon < p_lower`` if a fairness estimate was made, else None."""
@@ -206,8 +208,9 @@ class GapCertificate(SerializableCertificate):
 class GapBatch:
     """Row-wise :func:`bound_gap` results for a :class:`PercentileBatch`.
 
-    ``subsets`` (T, |D|) holds each trial's sorted subset costs ``D``, so diagnostics (e.g. a
-    fairness estimate of ``p`` for the same ``D``) need not rebuild it.
+    ``subsets`` (T, |D|) holds each trial's sorted subset costs ``D`` and ``values`` (T, N_v)
+    the verification costs, so diagnostics (e.g. a fairness estimate of ``p`` for the same
+    ``D``) need not rebuild them. ``variances`` (T, N_v) is computed on first access.
     """
 
     bounds: np.ndarray
@@ -216,11 +219,38 @@ class GapBatch:
     n_samples: int
     subset_size: int
     subset_rule: str
-    variances: np.ndarray
     subsets: np.ndarray
+    values: np.ndarray
 
     def __len__(self) -> int:
         return int(self.bounds.shape[0])
+
+    @functools.cached_property
+    def variances(self) -> np.ndarray:
+        """Eq. (variance) of every verification sample, ``(T, N_v)``."""
+        return _variance_rows(self.values, self.subsets)
+
+
+def _row_bounds(values: np.ndarray, sorted_subset: np.ndarray) -> np.ndarray:
+    """``max_i V(s_i)`` per row without computing every ``V`` where that is provably exact.
+
+    A value above ``max D`` has ``V = v - max D`` and one below ``min D`` has ``V = min D - v``,
+    so the largest of those is ``max(v_max - max D, min D - v_min)``; a value inside
+    ``[min D, max D]`` has ``V`` at most half the widest gap between consecutive elements of
+    ``D``. Rows where the outer maximum reaches that half-gap are therefore exact from two
+    reductions; the other rows get the full :func:`_variance_rows`.
+    """
+    dmin = sorted_subset[:, 0]
+    dmax = sorted_subset[:, -1]
+    outer = np.maximum(values.max(axis=1) - dmax, dmin - values.min(axis=1))
+    if sorted_subset.shape[1] > 1:
+        half_gap = 0.5 * np.diff(sorted_subset, axis=1).max(axis=1)
+    else:
+        half_gap = np.zeros_like(dmin)
+    rest = np.flatnonzero(~(outer >= half_gap))
+    if rest.size:
+        outer[rest] = _variance_rows(values[rest], sorted_subset[rest]).max(axis=1)
+    return outer
 
 
 def _check_common(subset: float, subset_rule: str, epsilon: float, n_samples: int) -> tuple:
@@ -295,13 +325,21 @@ def bound_gap(
         from . import fairness
 
         true_gap = fairness._check_gap(result.cost, reference_value)
-        n_f = n_v if fairness_samples is None else check_positive_int(
-            "fairness_samples", fairness_samples)
-        f_conf = 0.95 if fairness_confidence is None else check_probability(
-            "fairness_confidence", fairness_confidence, high_open=True)
+        n_f = (
+            n_v
+            if fairness_samples is None
+            else check_positive_int("fairness_samples", fairness_samples)
+        )
+        f_conf = (
+            0.95
+            if fairness_confidence is None
+            else check_probability("fairness_confidence", fairness_confidence, high_open=True)
+        )
     elif fairness_samples is not None or fairness_confidence is not None:
-        raise ValueError("fairness_samples and fairness_confidence need reference_value "
-                         f"(the optimum J*), got reference_value={reference_value!r}")
+        raise ValueError(
+            "fairness_samples and fairness_confidence need reference_value "
+            f"(the optimum J*), got reference_value={reference_value!r}"
+        )
     g = as_generator(rng)
     d = subset_costs(result.costs, subset, subset_rule, g)
     samples = space.sample(n_v, g)
@@ -309,10 +347,25 @@ def bound_gap(
     v = variance(values, d)
     extra: dict[str, Any] = {}
     if reference_value is not None:
-        est = fairness._estimate_from_subset(cost, space, d, true_gap, float(reference_value),
-                                             n_f, f_conf, g, subset_rule, nan_policy)
-        extra = {"p_hat": est.p_hat, "p_lower": est.p_lower, "p_confidence": f_conf,
-                 "reference_value": float(reference_value), "fairness_samples": n_f}
+        est = fairness._estimate_from_subset(
+            cost,
+            space,
+            d,
+            true_gap,
+            float(reference_value),
+            n_f,
+            f_conf,
+            g,
+            subset_rule,
+            nan_policy,
+        )
+        extra = {
+            "p_hat": est.p_hat,
+            "p_lower": est.p_lower,
+            "p_confidence": f_conf,
+            "reference_value": float(reference_value),
+            "fairness_samples": n_f,
+        }
         est.check(epsilon, stacklevel=3)
     return GapCertificate(
         bound=float(v.max()),
@@ -349,14 +402,13 @@ def bound_gap_batch(
     d = subset_costs(batch.costs, subset, subset_rule, g)
     flat = space.sample(n_v * t, g)
     values = check_costs(cost(flat), n_v * t, nan_policy=nan_policy).reshape(t, n_v)
-    v = _variance_rows(values, d)
     return GapBatch(
-        bounds=v.max(axis=1),
+        bounds=_row_bounds(values, d),
         epsilon=epsilon,
         confidence=sample_size.confidence(n_v, epsilon),
         n_samples=n_v,
         subset_size=int(d.shape[1]),
         subset_rule=subset_rule,
-        variances=v,
         subsets=d,
+        values=values,
     )

@@ -26,6 +26,16 @@ def test_variance_matches_brute_force():
     np.testing.assert_allclose(_variance_rows(V, D), brute, rtol=0, atol=1e-9)
 
 
+@pytest.mark.parametrize("rule", ["best", "random", "all"])
+def test_batch_bounds_equal_max_variance(rule):
+    f = get_benchmark("levi13")
+    batch = percentile_minimize_batch(f, f.space, 100, 300, rng=1)
+    gaps = bound_gap_batch(f, f.space, batch, 100, subset_rule=rule, rng=2)
+    np.testing.assert_array_equal(gaps.bounds, gaps.variances.max(axis=1))
+    brute = np.abs(gaps.values[:, :, None] - gaps.subsets[:, None, :]).min(axis=2)
+    np.testing.assert_allclose(gaps.variances, brute, rtol=0, atol=1e-12)
+
+
 def test_subset_rules():
     costs = np.arange(100.0)[::-1]
     np.testing.assert_array_equal(subset_costs(costs, 0.1, "best"), np.arange(10.0))
