@@ -21,9 +21,20 @@ PAPER_MS_PER_TRIAL = 5.18
 
 
 def run(
-    *, repeats: int = 2000, batch_trials: int = 1000, batch_repeats: int = 30, seed: int = 0
+    *,
+    quick: bool = False,
+    repeats: int = 2000,
+    batch_trials: int = 100,
+    batch_repeats: int = 300,
+    seed: int = 0,
 ) -> dict[str, Any]:
-    """Measure single-call and batched trials against their cost-evaluation floor."""
+    """Measure single-call and batched trials against their cost-evaluation floor.
+
+    The two are timed in alternating blocks so machine noise hits both alike; ``quick`` takes
+    a tenth of the repeats (smoke test).
+    """
+    if quick:
+        repeats, batch_repeats = repeats // 10, batch_repeats // 10
     f = get_benchmark("rastrigin2")
     cost, space = f.cost, f.space
     n_p = n_v = 300
@@ -59,9 +70,9 @@ def run(
         bound_gap_batch(cost, space, b, n_v, rng=g)
 
     bev, btr = [], []
-    for _ in range(3):
-        bev.append(time_call(batch_evals, repeats=batch_repeats // 3, warmup=1))
-        btr.append(time_call(batch_trial, repeats=batch_repeats // 3, warmup=1))
+    for _ in range(10):
+        bev.append(time_call(batch_evals, repeats=batch_repeats // 10, warmup=1))
+        btr.append(time_call(batch_trial, repeats=batch_repeats // 10, warmup=1))
     tb_eval = float(np.median(np.concatenate(bev))) / batch_trials
     tb_trial = float(np.median(np.concatenate(btr))) / batch_trials
     return {

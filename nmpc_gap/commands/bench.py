@@ -7,7 +7,7 @@ import importlib
 import json
 from pathlib import Path
 
-TARGETS = {
+TARGETS = {  # module with run(*, quick) -> dict and report(dict) -> Markdown
     "core": "nmpc_gap.bench_core",
     "mpc": "nmpc_gap.bench_mpc",
     "calibration": "nmpc_gap.calibration.bench",
@@ -32,11 +32,7 @@ def run(args: argparse.Namespace) -> int:
         module = importlib.import_module(TARGETS[args.target])
     except ModuleNotFoundError as exc:
         raise ValueError(f"bench target {args.target!r} is not available: {exc}") from exc
-    res = (
-        module.run(**({"quick": True} if args.quick and args.target != "core" else {}))
-        if args.target != "core"
-        else module.run(**({"repeats": 200, "batch_repeats": 6} if args.quick else {}))
-    )
+    res = module.run(quick=args.quick)
     print(module.report(res))
     if args.json is not None:
         args.json.write_text(json.dumps(res, indent=2) + "\n")
