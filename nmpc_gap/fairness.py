@@ -27,6 +27,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ._validation import as_generator, check_costs, check_positive_int, check_probability
+from .binomial import clopper_pearson_lower
 from .certificates import SerializableCertificate
 from .gap import SUBSET_RULES, subset_costs, variance
 from .percentile import CostFunction, PercentileBatch, PercentileResult
@@ -49,23 +50,6 @@ _GAP_RTOL = 1e-9
 class FairnessWarning(UserWarning):
     """The chosen ``epsilon`` is not below the lower confidence bound on ``p`` (eq. min_prob):
     Theorem 2's confidence is not supported by the held-out data."""
-
-
-def clopper_pearson_lower(n_exceed: Any, n_samples: Any, confidence: float) -> Any:
-    """One-sided Clopper-Pearson lower bound ``BetaInv(1 - confidence; k, n - k + 1)`` (0 if k=0).
-
-    Vectorised over ``n_exceed``; ``P[p >= bound] >= confidence`` for ``k ~ Bin(n, p)``.
-    """
-    from scipy import stats
-
-    conf = check_probability("confidence", confidence, high_open=True)
-    k = np.asarray(n_exceed)
-    n = np.asarray(n_samples)
-    if np.any(k < 0) or np.any(k > n) or np.any(n < 1):
-        raise ValueError(f"need 0 <= n_exceed <= n_samples and n_samples >= 1, got {k}/{n}")
-    safe_k = np.maximum(k, 1)
-    out = np.where(k > 0, stats.beta.ppf(1.0 - conf, safe_k, n - k + 1), 0.0)
-    return float(out) if out.ndim == 0 else out
 
 
 def _check_gap(result_cost: float, reference_value: Any) -> float:

@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from ..binomial import clopper_pearson
+
 __all__ = [
     "PAPER",
     "Stages",
@@ -104,29 +106,6 @@ def stream_key(name: str) -> int:
     import zlib
 
     return zlib.crc32(name.encode())
-
-
-def clopper_pearson(successes: int, trials: int, level: float = 0.95) -> tuple[float, float]:
-    """Exact (Clopper-Pearson) two-sided ``level`` confidence interval for a binomial proportion.
-
-    Parameters
-    ----------
-    successes, trials : int
-        Observed successes ``k`` out of ``n`` trials, ``0 <= k <= n``, ``n >= 1``.
-    level : float in (0, 1)
-        Confidence level of the interval.
-    """
-    k, n = int(successes), int(trials)
-    if n < 1 or not 0 <= k <= n:
-        raise ValueError(f"need 0 <= successes <= trials and trials >= 1, got {k}/{n}")
-    if not 0.0 < level < 1.0:
-        raise ValueError(f"level must be in (0, 1), got {level!r}")
-    from scipy import stats
-
-    alpha = 1.0 - level
-    lo = 0.0 if k == 0 else float(stats.beta.ppf(alpha / 2, k, n - k + 1))
-    hi = 1.0 if k == n else float(stats.beta.ppf(1 - alpha / 2, k + 1, n - k))
-    return lo, hi
 
 
 def progress_bar(
