@@ -45,12 +45,16 @@ def _in_obstacle(
     pad: np.ndarray,
     low_x: float,
     low_y: float,
+    high_x: float,
+    high_y: float,
     cell_w: float,
     cell_h: float,
     tol_x: float,
     tol_y: float,
 ) -> bool:
     """:meth:`nmpc_gap.arena.Scene.in_obstacle` for one point, same arithmetic."""
+    if not (low_x <= x <= high_x and low_y <= y <= high_y):
+        return False
     rows = pad.shape[0] - 2
     cols = pad.shape[1] - 2
     ux = (x - low_x) / cell_w
@@ -78,7 +82,9 @@ def feasible_kernel(
     cos0, sin0 = math.cos(th0), math.sin(th0)
     for i in range(n):
         # a waypoint inside an obstacle has no shortest path: S is undefined there
-        if _in_obstacle(W[i, 0], W[i, 1], pad, low_x, low_y, cell_w, cell_h, tol_x, tol_y):
+        if _in_obstacle(
+            W[i, 0], W[i, 1], pad, low_x, low_y, high_x, high_y, cell_w, cell_h, tol_x, tol_y
+        ):
             out[i] = False
             continue
         x, y, c, s = px0, py0, cos0, sin0
@@ -101,7 +107,7 @@ def feasible_kernel(
             if not (low_x <= x <= high_x and low_y <= y <= high_y):
                 ok = False
                 break
-            if _in_obstacle(x, y, pad, low_x, low_y, cell_w, cell_h, tol_x, tol_y):
+            if _in_obstacle(x, y, pad, low_x, low_y, high_x, high_y, cell_w, cell_h, tol_x, tol_y):
                 ok = False
                 break
             if m > 0:

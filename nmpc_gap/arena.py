@@ -13,9 +13,12 @@ uniformly from ``D`` (the paper's three rules), and :func:`barrier` is eq. (robo
 Edge conventions (all points are ``(x, y)`` in metres):
 
 * **Obstacles are open.** A point is in an obstacle iff it lies in the interior of the union of
-  the (closed) obstacle cells: inside an obstacle cell, or on the edge / corner shared only by
-  obstacle cells. Points on an obstacle's outer edge are free, so a robot can drive *along* an
-  obstacle edge. Points within :data:`EDGE_TOLERANCE` (1e-9 m) of a cell line count as on it.
+  the (closed) obstacle cells and the outside of ``W``, and in ``W``: inside an obstacle cell, on
+  an edge / corner shared only by obstacle cells, or on an obstacle edge that lies on ``W``'s
+  boundary (a zero-width strip between an obstacle and the outside is no passage, as in
+  ``S``). Points on an obstacle's edge towards a free or goal cell are free, so a robot can
+  drive *along* an obstacle edge. Points within :data:`EDGE_TOLERANCE` (1e-9 m) of a cell line
+  count as on it.
 * **Goals are closed.** A point is in a goal iff it lies in a closed goal cell (up to the same
   tolerance); the shortest-path cost ``S`` is 0 there.
 * **The workspace is closed:** ``low <= p <= high``.
@@ -214,8 +217,9 @@ class Scene(SerializableCertificate):
         if isinstance(self.others, str | bytes) or not isinstance(
             self.others, Sequence | np.ndarray
         ):
-            raise TypeError(f"others must be a sequence of poses (x, y, heading), got "
-                            f"{self.others!r:.80}")
+            raise TypeError(
+                f"others must be a sequence of poses (x, y, heading), got {self.others!r:.80}"
+            )
         others = tuple(_pose(f"others[{k}]", p) for k, p in enumerate(self.others))
         object.__setattr__(self, "grid_shape", shape)
         object.__setattr__(self, "obstacles", obstacles)
@@ -281,8 +285,10 @@ class Scene(SerializableCertificate):
 
     @cached_property
     def _padded_masks(self) -> tuple[np.ndarray, np.ndarray]:
-        # one-cell False border, so probe indices -1 and rows/cols need no special case
-        pad_obs = np.zeros((self.rows + 2, self.cols + 2), dtype=bool)
+        # a one-cell border, so probe indices -1 and rows/cols need no special case; for
+        # obstacles the border is blocked (outside W), so an obstacle edge lying on W's boundary
+        # is inside the blocked set: a zero-width strip between obstacle and outside is no path
+        pad_obs = np.ones((self.rows + 2, self.cols + 2), dtype=bool)
         pad_obs[1:-1, 1:-1] = self.obstacle_mask
         pad_goal = np.zeros_like(pad_obs)
         pad_goal[1:-1, 1:-1] = self.goal_mask
@@ -332,7 +338,8 @@ class Scene(SerializableCertificate):
         P = _as_points("points", points)
         pad, _ = self._padded_masks
         r_lo, r_hi, c_lo, c_hi = self._probe_indices(P)
-        return pad[r_lo, c_lo] & pad[r_lo, c_hi] & pad[r_hi, c_lo] & pad[r_hi, c_hi]
+        blocked = pad[r_lo, c_lo] & pad[r_lo, c_hi] & pad[r_hi, c_lo] & pad[r_hi, c_hi]
+        return blocked & self.in_workspace(P)
 
     def in_goal(self, points: Any) -> np.ndarray:
         """Bool (...,): ``points`` inside a closed goal cell (edges and corners included)."""
@@ -577,8 +584,9 @@ def barrier(
     others = scene.other_positions if other_positions is None else other_positions
     O = np.asarray(others, dtype=float)
     if O.ndim < 2 or O.shape[-1] != 2:
-        raise ValueError(f"other_positions must have shape (m, 2) or (..., m, 2), got shape "
-                         f"{O.shape}")
+        raise ValueError(
+            f"other_positions must have shape (m, 2) or (..., m, 2), got shape {O.shape}"
+        )
     blocked = scene.in_obstacle(P) | ~scene.in_workspace(P)
     if O.shape[-2] == 0:
         h = np.full(P.shape[:-1], WORKSPACE_DIAGONAL)
@@ -595,4 +603,3 @@ def barrier(
         h = np.broadcast_to(h, lead)
         blocked = np.broadcast_to(blocked, lead)
     return np.where(blocked, BARRIER_OBSTACLE_VALUE, h)
-

@@ -180,15 +180,15 @@ def test_in_obstacle_edge_conventions():
         [-0.8, -0.48],   # left edge of (1, 2), next to the free (1, 1) -> free
         [-0.6, -0.24],   # top edge of (1, 2) -> free
         [-0.4, -0.24],   # top corner between the two obstacles -> free (above is free)
-        [-1.6, -1.0],    # workspace border beside (0, 0) -> not an obstacle point
-        [-1.4, -1.2],    # bottom border beside (0, 0)
+        [-1.6, -1.0],    # W's border along (0, 0): a zero-width strip -> blocked
+        [-1.4, -1.2],    # bottom border along (0, 0) -> blocked
         [-1.2, -1.0],    # right edge of (0, 0)
         [-1.4, -1.0],    # interior of (0, 0)
         [0.5, 0.5],      # free
         [-0.6 + 0.2 - 1e-6, -0.48],  # just inside (1, 2) near its right (shared) edge
         [-0.8 + 1e-6, -0.48],        # just inside (1, 2) near its free left edge
     ])
-    expected = [True, True, False, False, False, False, False, False, True, False, True, True]
+    expected = [True, True, False, False, False, True, True, False, True, False, True, True]
     np.testing.assert_array_equal(s.in_obstacle(pts), expected)
     # a 2 x 2 block: its centre corner is inside the union
     block = Scene(obstacles=((1, 1), (1, 2), (2, 1), (2, 2)), goals=((4, 7),), agent=(1, 1, 0))
@@ -411,3 +411,17 @@ def test_core_modules_do_not_import_heavy_packages():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert out.returncode == 0, out.stdout + out.stderr
+
+
+def test_obstacle_edge_on_the_workspace_boundary_is_blocked():
+    """A zero-width strip between an obstacle and the outside of W is not free space."""
+    from nmpc_gap.distance_field import distance_field
+
+    scene = Scene(obstacles=((4, 6),), goals=((0, 0),), agent=(0.0, 0.0, 0.0), others=())
+    top_edge = np.array([[1.0142, 1.2]])  # on W's top boundary, above obstacle cell (4, 6)
+    assert scene.in_obstacle(top_edge)[0]
+    assert scene.in_obstacle(top_edge - [0.0, 1e-6])[0]
+    beside = np.array([[0.7, 1.2]])  # on W's boundary above the free cell (4, 5)
+    assert not scene.in_obstacle(beside)[0]
+    assert not scene.in_obstacle([[2.0, 1.3]])[0]  # outside W: not "in an obstacle"
+    assert np.isfinite(distance_field(scene)(beside)).all()
