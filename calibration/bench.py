@@ -1,0 +1,123 @@
+"""``nmpc-gap bench calibration``: wall-clock of the calibration and validation (BENCHMARKS.md).
+
+Measures, on this machine:
+
+* ``nmpc-gap calibrate`` on its defaults (R = 459, N_p = 300, epsilon = 0.01, reference with
+  2000 samples + rim grid + IPOPT top-5 + local search, 10 % dense check) with 1 and with 2
+  worker processes; the speed-up from 1 to 2 workers (targets: <= 30 s on 2 cores, >= 1.7x);
+* validation throughput with 2 workers on ``validation_environments`` fresh environments and
+  the extrapolated time of the paper's 50 000 (target <= 15 min on 2 cores).
+
+Benchmarks are not tests: nothing here asserts on time. The load average before and after is
+recorded because other processes on the machine change the figures.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from typing import Any
+
+__all__ = ["run", "report"]
+
+TARGET_CALIBRATION_S = 30.0
+TARGET_VALIDATION_S = 15 * 60.0
+TARGET_SPEEDUP = 1.7
+
+
+def _load() -> list[float] | None:
+    return list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+
+
+def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
+    """Time calibration (1 and 2 workers) and validation (2 workers); return the figures."""
+    from nmpc_gap.benchmarking import machine_info
+
+    from .calibrate import run_calibration
+    from .executors import available_cpus
+    from .validate import validate
+
+    n_env = 60 if quick else 459
+    n_val = 100 if quick else 2000
+    res: dict[str, Any] = {"machine": machine_info(), "available_cpus": available_cpus(),
+                           "quick": quick, "n_environments": n_env, "load_before": _load()}
+    # warm-up: numba's cached kernels, the IPOPT solver and the environment sampler are built
+    # once per process; forked workers inherit them, so both timed runs start warm
+    run_calibration(4, 300, 0.01, seed=seed + 1, workers=1, progress=False)
+    times: dict[int, float] = {}
+    runs = {}
+    for w in (1, 2):
+        t0 = time.perf_counter()
+        runs[w] = run_calibration(n_env, 300, 0.01, seed=seed, workers=w, progress=False)
+        times[w] = time.perf_counter() - t0
+    cert = runs[2].certificate
+    same = cert.content() == runs[1].certificate.content()
+    t0 = time.perf_counter()
+    val = validate(cert, n_val, workers=2, progress=False)
+    t_val = time.perf_counter() - t0
+    dc = cert.reference["dense_check"]
+    res.update(
+        calibration_seconds_1_worker=times[1],
+        calibration_seconds_2_workers=times[2],
+        speedup=times[1] / times[2],
+        identical_certificates=same,
+        bound=cert.bound,
+        confidence=cert.confidence,
+        seconds_per_environment=runs[1].timing["seconds_per_environment"],
+        dense_checked=dc["n_checked"],
+        dense_beaten=dc["beaten_count"],
+        dense_max_beaten_by=dc["max_beaten_by"],
+        ipopt=cert.reference["ipopt"],
+        validation_environments=n_val,
+        validation_seconds=t_val,
+        validation_rate=n_val / t_val,
+        validation_50000_extrapolated_seconds=50_000 * t_val / n_val,
+        validation_fraction_under=val.fraction_under,
+        validation_cutoff=val.cutoff,
+        load_after=_load(),
+    )
+    return res
+
+
+def _fmt_load(v: list[float] | None) -> str:
+    return "n/a" if v is None else ", ".join(f"{x:.2f}" for x in v)
+
+
+def report(res: dict[str, Any]) -> str:
+    """Markdown summary of :func:`run`."""
+    from nmpc_gap.benchmarking import markdown_table
+
+    n = res["n_environments"]
+    rows = [
+        [f"calibrate R={n}, N_p=300, 1 worker", f"{res['calibration_seconds_1_worker']:.1f} s",
+         "", f"{res['seconds_per_environment'] * 1e3:.0f} ms/environment"],
+        [f"calibrate R={n}, N_p=300, 2 workers", f"{res['calibration_seconds_2_workers']:.1f} s",
+         f"<= {TARGET_CALIBRATION_S:.0f} s (R=459)", ""],
+        ["speed-up 1 -> 2 workers", f"{res['speedup']:.2f}x", f">= {TARGET_SPEEDUP}x",
+         "identical certificates" if res["identical_certificates"] else "CERTIFICATES DIFFER"],
+        [f"validate {res['validation_environments']} environments, 2 workers",
+         f"{res['validation_seconds']:.1f} s", "",
+         f"{res['validation_rate']:.1f} environments/s"],
+        ["validate 50 000 (extrapolated)",
+         f"{res['validation_50000_extrapolated_seconds'] / 60:.1f} min",
+         f"<= {TARGET_VALIDATION_S / 60:.0f} min", ""],
+    ]
+    m = res["machine"]
+    ip = res["ipopt"]
+    return (
+        "Offline calibration (Theorem 3) and validation wall-clock"
+        + (" (quick)" if res["quick"] else "") + ".\n\n"
+        + markdown_table(["what", "measured", "target", "note"], rows)
+        + f"\n\nBound (N_p = 300): {res['bound']:.4g} m at confidence {res['confidence']:.4f}; "
+        f"validation: P[gap <= bound] = {res['validation_fraction_under']:.4f}, empirical 99 % "
+        f"cutoff {res['validation_cutoff']:.4g} m. Dense check: beaten by > 0.1 mm in "
+        f"{res['dense_beaten']}/{res['dense_checked']} environments (max "
+        f"{res['dense_max_beaten_by']:.2g} m). IPOPT: {ip['solves']} solves, {ip['failures']} "
+        f"not converged ({ip['statuses']}).\n\n"
+        f"Machine: {m['cpu']}, {res['available_cpus']} CPUs available ({m['cores']} total), "
+        f"Python {m['python']}, numpy {m['numpy']}. Load average (1, 5, 15 min) before: "
+        f"{_fmt_load(res['load_before'])}; after: {_fmt_load(res['load_after'])}.\n\n"
+        "Reproduce: `nmpc-gap bench calibration` (or `nmpc-gap calibrate --workers 1` / "
+        "`--workers 2`, and `nmpc-gap validate nmpc-gap-calibration/certificate_np300.json "
+        "--environments 50000 --workers 2`).\n"
+    )

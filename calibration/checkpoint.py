@@ -1,0 +1,181 @@
+"""Append-only checkpoint of finished batches, for resumable calibration / validation runs.
+
+File format (JSON lines, UTF-8):
+
+* line 1, the header: ``{"kind": "nmpc_gap.calibration.checkpoint", "format": 1,
+  "key_hash": sha256, "key": {...}}`` where ``key`` is the run's configuration (controller
+  settings, scene distribution, seed, number of environments, N_p values, states, reference and
+  dense-check settings, package version). Resuming with any other key is refused, naming the
+  differing fields.
+* one line per finished batch: ``{"indices": [...], "records": [...], "sha256": ...}``, the hash
+  being over the canonical JSON of ``records``. Each line is written with a single ``os.write``
+  on a descriptor opened with ``O_APPEND`` and then ``fsync``-ed, so a batch is either in the
+  file completely or not at all — except that a process killed *during* that write can leave a
+  partial last line.
+
+Loading: a final line without its newline (the trace of a kill during a write) is discarded and
+the file truncated back to the last complete line; the batch is simply recomputed. Anything else
+— an unparsable or hash-mismatching complete line, a bad header, an index out of range or seen
+twice — raises :class:`CheckpointError`: a corrupted checkpoint is never used silently.
+Records are plain JSON (floats round-trip exactly), so a resumed run produces the same
+certificate as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import warnings
+from pathlib import Path
+from typing import Any
+
+from nmpc_gap.mpc_certificate import diff_configs
+
+__all__ = ["Checkpoint", "CheckpointError", "canonical_json", "key_hash"]
+
+KIND = "nmpc_gap.calibration.checkpoint"
+FORMAT = 1
+
+
+class CheckpointError(ValueError):
+    """A checkpoint is corrupted or was written by a run with another configuration."""
+
+
+def canonical_json(obj: Any) -> str:
+    """Key-sorted compact JSON (the form that is hashed)."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+def key_hash(key: dict[str, Any]) -> str:
+    """SHA-256 of the canonical JSON of a run key."""
+    return hashlib.sha256(canonical_json(key).encode()).hexdigest()
+
+
+def _records_hash(records: list[dict[str, Any]]) -> str:
+    return hashlib.sha256(canonical_json(records).encode()).hexdigest()
+
+
+class Checkpoint:
+    """An open checkpoint file; see the module docstring for the format.
+
+    Parameters
+    ----------
+    path : path-like
+        The file (created with its header if it does not exist).
+    key : dict
+        The run's configuration; must equal the header's for an existing file.
+    n_environments : int
+        Valid indices are ``0 .. n_environments - 1``.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], key: dict[str, Any],
+                 n_environments: int) -> None:
+        self.path = Path(path)
+        self.key = json.loads(canonical_json(key))
+        self.n_environments = int(n_environments)
+        self.records: dict[int, dict[str, Any]] = {}
+        self.discarded_partial_line = False
+        if self.path.exists() and self.path.stat().st_size > 0:
+            self._load()
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            header = {"kind": KIND, "format": FORMAT, "key_hash": key_hash(self.key),
+                      "key": self.key}
+            tmp = self.path.with_name(self.path.name + ".tmp")
+            tmp.write_text(canonical_json(header) + "\n")
+            os.replace(tmp, self.path)
+
+    # ------------------------------------------------------------------ loading
+    def _load(self) -> None:
+        data = self.path.read_bytes()
+        good_end = data.rfind(b"\n") + 1
+        if good_end < len(data):
+            if good_end == 0:
+                raise CheckpointError(f"checkpoint {self.path} is corrupted: its header line is "
+                                      "incomplete")
+            warnings.warn(f"checkpoint {self.path}: discarding an incomplete last line "
+                          f"({len(data) - good_end} bytes, a write interrupted by a kill); "
+                          "that batch is recomputed", RuntimeWarning, stacklevel=3)
+            with open(self.path, "r+b") as fh:
+                fh.truncate(good_end)
+            self.discarded_partial_line = True
+            data = data[:good_end]
+        lines = data.decode("utf-8", errors="replace").split("\n")[:-1]
+        try:
+            header = json.loads(lines[0])
+        except json.JSONDecodeError as exc:
+            raise CheckpointError(f"checkpoint {self.path} is corrupted: header is not JSON "
+                                  f"({exc})") from None
+        kind = header.get("kind") if isinstance(header, dict) else None
+        if kind != KIND:
+            raise CheckpointError(f"{self.path} is not an nmpc-gap calibration checkpoint "
+                                  f"(kind {kind!r})")
+        if header.get("format") != FORMAT:
+            raise CheckpointError(f"checkpoint {self.path} has format {header.get('format')!r}, "
+                                  f"this version reads format {FORMAT}")
+        old_key = header.get("key")
+        if not isinstance(old_key, dict) or header.get("key_hash") != key_hash(old_key):
+            raise CheckpointError(f"checkpoint {self.path} is corrupted: header key and hash "
+                                  "disagree")
+        if header["key_hash"] != key_hash(self.key):
+            diffs = diff_configs(old_key, self.key)
+            raise CheckpointError(
+                f"checkpoint {self.path} belongs to a run with another configuration; "
+                "differing fields (checkpoint vs this run): "
+                + ("; ".join(d.replace("certificate", "checkpoint").replace("controller", "run")
+                             for d in diffs) if diffs else "(hash differs)")
+                + ". Use another output directory or start afresh (without resume).")
+        for lineno, line in enumerate(lines[1:], start=2):
+            try:
+                entry = json.loads(line)
+                records = entry["records"]
+                indices = entry["indices"]
+                ok = entry["sha256"] == _records_hash(records)
+            except (json.JSONDecodeError, KeyError, TypeError) as exc:
+                raise CheckpointError(f"checkpoint {self.path} is corrupted at line {lineno}: "
+                                      f"{type(exc).__name__}: {exc}") from None
+            if not ok:
+                raise CheckpointError(f"checkpoint {self.path} is corrupted at line {lineno}: "
+                                      "batch hash mismatch")
+            if [r.get("index") for r in records] != indices:
+                raise CheckpointError(f"checkpoint {self.path} is corrupted at line {lineno}: "
+                                      "indices do not match the records")
+            for i, rec in zip(indices, records, strict=True):
+                if not (isinstance(i, int) and 0 <= i < self.n_environments):
+                    raise CheckpointError(f"checkpoint {self.path} line {lineno}: environment "
+                                          f"index {i!r} outside 0..{self.n_environments - 1}")
+                if i in self.records:
+                    raise CheckpointError(f"checkpoint {self.path} line {lineno}: environment "
+                                          f"{i} recorded twice")
+                self.records[i] = rec
+
+    # ------------------------------------------------------------------ writing
+    def append(self, records: list[dict[str, Any]]) -> None:
+        """Append one finished batch (one line, one ``write``, then ``fsync``)."""
+        if not records:
+            return
+        indices = [int(r["index"]) for r in records]
+        for i in indices:
+            if i in self.records:
+                raise CheckpointError(f"environment {i} is already in checkpoint {self.path}")
+        line = canonical_json({"indices": indices, "records": records,
+                               "sha256": _records_hash(records)}) + "\n"
+        payload = line.encode()
+        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+        try:
+            view = memoryview(payload)
+            while view:
+                n = os.write(fd, view)
+                view = view[n:]
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        for i, rec in zip(indices, records, strict=True):
+            self.records[i] = rec
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def __repr__(self) -> str:
+        return f"Checkpoint({str(self.path)!r}, {len(self)}/{self.n_environments} environments)"

@@ -1,0 +1,338 @@
+"""Empirical validation of a calibration certificate (paper Section IV-C, Fig. 4).
+
+The paper checks Theorem 3 by drawing 50 000 further environments, computing the gap of the
+percentile solution in each exactly as during calibration, and comparing the empirical
+distribution with the certified bound: the bound should exceed the empirical 99 % cutoff.
+:func:`validate` does that for a :class:`~nmpc_gap.mpc_certificate.CalibrationCertificate`
+(or several, one per ``N_p``, sharing environments and references) and also reports the fraction
+of gaps at or under the bound with a Clopper-Pearson interval: Theorem 3 claims
+``P[gap <= bound] >= 1 - epsilon`` (with the certificate's confidence), so an interval lying
+wholly below ``1 - epsilon`` would refute the certificate.
+
+The validation problems are built from the certificate itself: controller settings, scene
+distribution, states mode, reference settings (the same reference as the calibration; the run
+is refused if this package's controller configuration does not hash to the certificate's).
+Environments are fresh: validation environment ``j`` uses
+``np.random.SeedSequence(seed, spawn_key=(2**31, j))`` (default ``seed`` = the certificate's),
+disjoint from every calibration environment ``SeedSequence(seed, spawn_key=(i,))``,
+``i < 2**31``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from concurrent.futures import Executor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nmpc_gap._validation import check_positive_int, check_probability
+from nmpc_gap.arena import SceneDistribution
+from nmpc_gap.certificates import CertificateError
+from nmpc_gap.mpc import MPCConfig
+from nmpc_gap.mpc_certificate import CalibrationCertificate, config_hash, diff_configs
+
+from .calibrate import (
+    ClosedLoopSettings,
+    DenseCheckSettings,
+    RunSpec,
+    execute,
+    reference_figures,
+)
+from .reference import ReferenceSettings
+
+__all__ = ["ValidationResult", "validate", "clopper_pearson", "spec_from_certificates"]
+
+
+def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Exact (Clopper-Pearson) two-sided ``level`` interval for a binomial proportion ``k/n``."""
+    from scipy import stats
+
+    n = check_positive_int("n", n)
+    k = check_positive_int("k", k, minimum=0)
+    if k > n:
+        raise ValueError(f"k must be <= n, got k={k}, n={n}")
+    a = 1.0 - check_probability("level", level, high_open=True)
+    lo = 0.0 if k == 0 else float(stats.beta.ppf(a / 2, k, n - k + 1))
+    hi = 1.0 if k == n else float(stats.beta.ppf(1 - a / 2, k + 1, n - k))
+    return lo, hi
+
+
+@dataclass(frozen=True, eq=False)
+class ValidationResult:
+    """Validation of one certificate (one ``N_p``) on fresh environments.
+
+    Attributes
+    ----------
+    n_samples : int
+        N_p.
+    bound, epsilon, confidence : float
+        From the certificate.
+    n_environments : int
+        Environments whose gap was computed.
+    gaps : ndarray
+        The validation gaps (failed environments excluded).
+    cutoff : float
+        Empirical ``1 - epsilon`` quantile of ``gaps`` (the paper's "true 99 % cutoff").
+    fraction_under : float
+        Share of gaps ``<= bound``.
+    interval : (float, float)
+        Clopper-Pearson ``interval_level`` interval of that share.
+    interval_level : float
+    failures : int
+        Environments whose gap could not be computed (``failed``: ``[index, reason]``).
+    seed : int
+    certificate_hash : str
+        ``config_hash`` of the validated certificate.
+    reference : dict
+        Reference-quality figures of the validation run (as in the certificate).
+    timing : dict
+    """
+
+    n_samples: int
+    bound: float
+    epsilon: float
+    confidence: float
+    n_environments: int
+    gaps: np.ndarray
+    cutoff: float
+    fraction_under: float
+    interval: tuple[float, float]
+    interval_level: float
+    failures: int
+    failed: list[Any]
+    seed: int
+    certificate_hash: str
+    reference: dict[str, Any] = field(default_factory=dict)
+    timing: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def bound_covers_cutoff(self) -> bool:
+        """The paper's check: the certified bound is at or above the empirical cutoff."""
+        return self.bound >= self.cutoff
+
+    @property
+    def consistent(self) -> bool:
+        """The interval does not lie wholly below ``1 - epsilon`` (no refutation)."""
+        return self.interval[1] >= 1.0 - self.epsilon
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able summary (gaps are in the NPZ)."""
+        g = self.gaps
+        return {
+            "kind": "nmpc_gap.ValidationResult",
+            "schema_version": 1,
+            "n_samples": self.n_samples,
+            "bound": self.bound,
+            "epsilon": self.epsilon,
+            "confidence": self.confidence,
+            "n_environments": self.n_environments,
+            "cutoff": self.cutoff,
+            "fraction_under": self.fraction_under,
+            "interval": list(self.interval),
+            "interval_level": self.interval_level,
+            "bound_covers_cutoff": self.bound_covers_cutoff,
+            "consistent": self.consistent,
+            "failures": self.failures,
+            "failed": self.failed,
+            "seed": self.seed,
+            "certificate_hash": self.certificate_hash,
+            "gap_summary": {
+                "mean": float(g.mean()) if g.size else None,
+                "median": float(np.median(g)) if g.size else None,
+                "max": float(g.max()) if g.size else None,
+                "n_zero": int(np.sum(g == 0.0)),
+            },
+            "reference": self.reference,
+            "timing": self.timing,
+        }
+
+    def summary(self) -> str:
+        """A few readable lines."""
+        lo, hi = self.interval
+        return (
+            f"N_p = {self.n_samples}: certified bound {self.bound:.4g} m vs empirical "
+            f"{100 * (1 - self.epsilon):.3g} % cutoff {self.cutoff:.4g} m "
+            f"({'covered' if self.bound_covers_cutoff else 'NOT covered'})\n"
+            f"  P[gap <= bound] = {self.fraction_under:.5f}, {100 * self.interval_level:.3g} % "
+            f"Clopper-Pearson [{lo:.5f}, {hi:.5f}] vs 1 - epsilon = {1 - self.epsilon:.4g} "
+            f"({'consistent' if self.consistent else 'REFUTED'}); "
+            f"{self.n_environments} environments, {self.failures} failed"
+        )
+
+
+def _load(cert: CalibrationCertificate | str | os.PathLike[str]) -> CalibrationCertificate:
+    return cert if isinstance(cert, CalibrationCertificate) else \
+        CalibrationCertificate.from_json(cert)
+
+
+def spec_from_certificates(
+    certificates: Sequence[CalibrationCertificate],
+    n_environments: int,
+    *,
+    seed: int | None = None,
+    dense_check: float | DenseCheckSettings = 0.0,
+) -> RunSpec:
+    """The validation :class:`RunSpec` of certificates that differ only in ``N_p``."""
+    first = certificates[0]
+    for c in certificates:
+        c.check_usable()
+    base = {k: v for k, v in first.config.items()}
+    base_mpc = dict(base["mpc"])
+    for c in certificates[1:]:
+        other = dict(c.config)
+        other_mpc = dict(other["mpc"])
+        other_mpc["n_samples"] = base_mpc["n_samples"]
+        other["mpc"] = other_mpc
+        diffs = diff_configs(base, other)
+        if diffs or c.states != first.states or \
+                c.reference.get("settings") != first.reference.get("settings"):
+            raise ValueError("certificates validated together must differ only in N_p; "
+                             f"N_p={c.n_samples} vs N_p={first.n_samples} differ in: "
+                             + ("; ".join(diffs) or "states / reference settings"))
+    mpc = MPCConfig(**base_mpc)
+    dist_d = {k: v for k, v in base["scene_distribution"].items() if k != "kind"}
+    dist_d["grid_shape"] = tuple(dist_d["grid_shape"])
+    dist = SceneDistribution(**dist_d)
+    try:
+        ref = ReferenceSettings.from_dict(first.reference["settings"])
+    except (KeyError, TypeError) as exc:
+        raise CertificateError(f"certificate has no usable reference settings ({exc}); it was "
+                               "not produced by nmpc_gap.calibration.calibrate") from None
+    cl = first.reference.get("closed_loop")
+    closed_loop = ClosedLoopSettings(**cl) if cl else ClosedLoopSettings()
+    dense = dense_check if isinstance(dense_check, DenseCheckSettings) else \
+        DenseCheckSettings(fraction=dense_check,
+                           n_points=int(first.reference.get("dense_check", {})
+                                        .get("n_points", 200_000)))
+    spec = RunSpec(
+        n_environments=check_positive_int("n_environments", n_environments),
+        n_samples=tuple(int(c.n_samples) for c in certificates),
+        seed=first.seed if seed is None else seed,
+        states=first.states,
+        mpc=mpc,
+        scene_distribution=dist,
+        reference=ref,
+        dense=dense,
+        closed_loop=closed_loop,
+        kind="validation",
+    )
+    for c in certificates:
+        mine = spec.controller_configuration(c.n_samples)
+        if config_hash(mine) != c.config_hash:
+            c.check_matches(mine)  # raises, naming the fields (e.g. package_version)
+    return spec
+
+
+def validate(
+    certificate: CalibrationCertificate | str | os.PathLike[str] | Sequence[Any],
+    n_environments: int = 50_000,
+    *,
+    seed: int | None = None,
+    workers: int | None = None,
+    executor: Executor | None = None,
+    scheduler: str | None = None,
+    checkpoint: str | os.PathLike[str] | None = None,
+    resume: bool = True,
+    progress: bool = True,
+    interval_level: float = 0.95,
+    dense_check: float | DenseCheckSettings = 0.0,
+    batch_size: int | None = None,
+) -> ValidationResult | dict[int, ValidationResult]:
+    """Validate a certificate on ``n_environments`` fresh environments (paper Fig. 4).
+
+    Parameters
+    ----------
+    certificate : CalibrationCertificate, path, or a sequence of them
+        Several certificates (one per N_p, otherwise identical) share environments and
+        references; the result is then a dict ``N_p -> ValidationResult``.
+    n_environments : int
+        Fresh environments (paper: 50 000).
+    seed : int, optional
+        Root seed (default: the certificate's); environments are disjoint from calibration's.
+    workers, executor, scheduler, checkpoint, resume, progress, batch_size
+        As for :func:`nmpc_gap.calibration.calibrate`.
+    interval_level : float
+        Level of the Clopper-Pearson interval of ``P[gap <= bound]``.
+    dense_check : float or DenseCheckSettings
+        Share of validation environments whose reference gets the dense check (default none).
+    """
+    single = isinstance(certificate, (CalibrationCertificate, str, os.PathLike))
+    certs = [_load(certificate)] if single else [_load(c) for c in certificate]
+    if not certs:
+        raise ValueError("certificate must not be an empty sequence")
+    level = check_probability("interval_level", interval_level, high_open=True)
+    spec = spec_from_certificates(certs, n_environments, seed=seed, dense_check=dense_check)
+    records, timing = execute(spec, workers=workers, executor=executor, scheduler=scheduler,
+                              checkpoint=checkpoint, resume=resume, progress=progress,
+                              batch_size=batch_size, desc="validate")
+    failed = [[int(r["index"]), str(r["reason"])] for r in records if not r.get("ok")]
+    ok = [r for r in records if r.get("ok")]
+    out: dict[int, ValidationResult] = {}
+    for k, cert in enumerate(certs):
+        gaps = np.array([r["gap"][k] for r in ok], dtype=float)
+        if gaps.size:
+            under = int(np.sum(gaps <= cert.bound))
+            cutoff = float(np.quantile(gaps, 1.0 - cert.epsilon, method="higher"))
+            interval = clopper_pearson(under, gaps.size, level)
+            frac = under / gaps.size
+        else:
+            cutoff, interval, frac = math.nan, (0.0, 1.0), math.nan
+        out[cert.n_samples] = ValidationResult(
+            n_samples=cert.n_samples,
+            bound=cert.bound,
+            epsilon=cert.epsilon,
+            confidence=cert.confidence,
+            n_environments=int(gaps.size),
+            gaps=gaps,
+            cutoff=cutoff,
+            fraction_under=frac,
+            interval=interval,
+            interval_level=level,
+            failures=len(failed),
+            failed=failed,
+            seed=spec.seed,
+            certificate_hash=cert.config_hash,
+            reference=reference_figures(records, k, spec),
+            timing=dict(timing),
+        )
+    return next(iter(out.values())) if single else out
+
+
+def save_validation(results: dict[int, ValidationResult] | ValidationResult,
+                    out_dir: str | os.PathLike[str], *, plot: bool = True) -> dict[str, Path]:
+    """Write ``validation_np{N_p}.json`` per N_p, ``validation_gaps.npz`` and a Fig. 4 plot."""
+    import json
+
+    res = {results.n_samples: results} if isinstance(results, ValidationResult) else results
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths: dict[str, Path] = {}
+    for n, r in res.items():
+        p = out / f"validation_np{n}.json"
+        tmp = p.with_name(p.name + ".tmp")
+        tmp.write_text(json.dumps(r.to_dict(), indent=2, allow_nan=False) + "\n")
+        os.replace(tmp, p)
+        paths[f"validation_np{n}"] = p
+    arrays: dict[str, np.ndarray] = {"n_samples": np.array(sorted(res), dtype=np.int64)}
+    for n, r in res.items():
+        arrays[f"gaps_np{n}"] = r.gaps
+        arrays[f"bound_np{n}"] = np.array(r.bound)
+        arrays[f"cutoff_np{n}"] = np.array(r.cutoff)
+    p = out / "validation_gaps.npz"
+    tmp = out / "validation_gaps.tmp.npz"
+    np.savez(tmp, **arrays)
+    os.replace(tmp, p)
+    paths["gaps"] = p
+    if plot:
+        from .plots import plot_validation
+
+        fig = plot_validation(list(res.values()))
+        p = out / "validation_gaps.png"
+        fig.savefig(p, dpi=120)
+        paths["plot"] = p
+    return paths

@@ -1,0 +1,122 @@
+"""``nmpc-gap calibrate``: certify the MPC's per-step optimality gap (Theorem 3, Sec. IV-C).
+
+Writes, into ``--out`` (default ``./nmpc-gap-calibration/``; not ``calibration/``, which is the
+package's source directory in a checkout):
+
+* ``certificate_np{N_p}.json`` for each ``--samples`` value — the
+  :class:`~nmpc_gap.mpc_certificate.CalibrationCertificate` that
+  ``PercentileMPC.from_certificate`` loads;
+* ``gaps.npz`` — per-environment gaps, percentile costs and references
+  (``np.load(..., allow_pickle=False)``);
+* ``calibration_gaps.png`` — the gap distribution per N_p with the bound;
+* ``checkpoint.jsonl`` — finished batches; ``--resume`` continues an interrupted run from it.
+
+Exit status 0 on success, 1 if any environment failed (the certificates are written, marked with
+their failures, and refused by the MPC), 2 on bad arguments, 130 on Ctrl-C (the checkpoint keeps
+every finished batch).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+DEFAULT_OUT = Path("nmpc-gap-calibration")
+
+
+def add_execution_args(p: argparse.ArgumentParser) -> None:
+    """``--workers`` / ``--scheduler``, ``--batch-size``, ``--resume``, ``--no-progress``."""
+    ex = p.add_mutually_exclusive_group()
+    ex.add_argument("--workers", type=int, default=-1,
+                    help="worker processes (default -1: every available CPU; 1: in-process)")
+    ex.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                    help="run on a Dask distributed cluster, e.g. tcp://10.0.0.5:8786")
+    p.add_argument("--batch-size", type=int, default=None,
+                   help="environments per submitted task (default: ~8 batches per worker)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue from the checkpoint in --out (default: start afresh)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "calibrate",
+        help="certify the MPC's per-step optimality gap over R environments (Theorem 3)",
+        description="Sample R environments, solve each MPC problem with the percentile "
+        "controller (N_p samples) and against a CasADi-refined reference optimum, and certify "
+        "the largest gap: a fresh step's gap is below it with probability 1-epsilon at "
+        "confidence 1-(1-epsilon)^R. Writes certificate_np{N_p}.json, gaps.npz and a plot.",
+    )
+    p.add_argument("--environments", type=int, default=459, metavar="R",
+                   help="number of environments R (default 459: confidence 0.99 at 0.01)")
+    p.add_argument("--samples", type=int, nargs="+", default=[300], metavar="N_p",
+                   help="N_p of the controller; several values share environments (default 300)")
+    p.add_argument("--epsilon", type=float, default=0.01, help="probability level (0.01)")
+    p.add_argument("--states", choices=("start", "closed_loop"), default="start",
+                   help="pose problems at start poses (paper) or at closed-loop states")
+    p.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                   help=f"output directory (default ./{DEFAULT_OUT}/)")
+    p.add_argument("--dense-check", type=float, default=0.1, metavar="FRACTION",
+                   help="share of environments whose reference is checked by a 200000-point "
+                   "dense search (default 0.1)")
+    p.add_argument("--reference-samples", type=int, default=2000,
+                   help="uniform samples of the reference search (default 2000, the paper's)")
+    p.add_argument("--top-k", type=int, default=5,
+                   help="IPOPT refinements per environment (default 5)")
+    add_execution_args(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from nmpc_gap.calibration.calibrate import run_calibration
+    from nmpc_gap.calibration.reference import ReferenceSettings
+
+    out: Path = args.out
+    checkpoint = out / "checkpoint.jsonl"
+    if args.resume and not checkpoint.exists():
+        print(f"nmpc-gap calibrate: no checkpoint at {checkpoint}; starting afresh",
+              file=sys.stderr)
+    t0 = time.perf_counter()
+    try:
+        res = run_calibration(
+            args.environments,
+            args.samples,
+            args.epsilon,
+            seed=args.seed,
+            states=args.states,
+            workers=None if args.scheduler else args.workers,
+            scheduler=args.scheduler,
+            checkpoint=checkpoint,
+            resume=args.resume,
+            progress=not args.no_progress,
+            reference=ReferenceSettings(n_samples=args.reference_samples, top_k=args.top_k),
+            dense_check=args.dense_check,
+            batch_size=args.batch_size,
+        )
+    except KeyboardInterrupt:
+        print(f"nmpc-gap calibrate: interrupted; finished batches are in {checkpoint}; run the "
+              "same command with --resume to continue", file=sys.stderr)
+        raise
+    paths = res.save(out)
+    wall = time.perf_counter() - t0
+    for n in res.spec.n_samples:
+        cert = res.certificates[n]
+        print(cert.summary())
+        dc = cert.reference.get("dense_check", {})
+        if dc.get("n_checked"):
+            print(f"  reference check: a {dc['n_points']}-point dense search beat the reference "
+                  f"by > 0.1 mm in {dc['beaten_count']}/{dc['n_checked']} environments "
+                  f"(max {dc['max_beaten_by']:.2g} m)")
+        print(f"  -> {paths[f'certificate_np{n}']}")
+    print(f"gaps: {paths['gaps']}  plot: {paths.get('plot')}  ({wall:.1f} s, "
+          f"{res.timing['executor']})")
+    first = next(iter(res.certificates.values()))
+    if first.failures:
+        print(f"nmpc-gap calibrate: {first.failures} environment(s) failed, e.g. "
+              f"{first.failed[:3]}; the certificates are NOT usable (a bound with missing gaps "
+              "is not a certificate)", file=sys.stderr)
+        return 1
+    return 0

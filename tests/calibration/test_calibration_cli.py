@@ -1,0 +1,90 @@
+"""``nmpc-gap calibrate`` / ``validate`` / ``bench calibration`` on tiny settings; cheap imports."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+
+from nmpc_gap.cli import main
+from nmpc_gap.mpc import PercentileMPC
+
+REQUIRED = ("schema_version", "bound", "epsilon", "confidence", "n_environments", "n_samples",
+            "config_hash", "failures")
+
+
+def test_cli_calibrate_and_validate(tmp_path, capsys):
+    out = tmp_path / "cal"
+    rc = main(["calibrate", "--environments", "8", "--samples", "200", "300", "--out", str(out),
+               "--workers", "1", "--reference-samples", "300", "--top-k", "1",
+               "--dense-check", "0.2", "--no-progress"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "per-step optimality gap <=" in text and "certificate_np300.json" in text
+    for n in (200, 300):
+        d = json.loads((out / f"certificate_np{n}.json").read_text())
+        for key in REQUIRED:
+            assert key in d, key
+        assert d["n_samples"] == n and d["n_environments"] == 8 and d["failures"] == 0
+    with np.load(out / "gaps.npz", allow_pickle=False) as z:
+        assert z["gaps"].shape == (2, 8)
+    assert (out / "calibration_gaps.png").stat().st_size > 0
+    assert (out / "checkpoint.jsonl").exists()
+    assert PercentileMPC.from_certificate(out / "certificate_np300.json").config.n_samples == 300
+
+    # --resume from a finished checkpoint recomputes nothing and writes the same certificate
+    before = json.loads((out / "certificate_np300.json").read_text())
+    assert main(["calibrate", "--environments", "8", "--samples", "200", "300", "--out",
+                 str(out), "--workers", "1", "--reference-samples", "300", "--top-k", "1",
+                 "--dense-check", "0.2", "--no-progress", "--resume"]) == 0
+    after = json.loads((out / "certificate_np300.json").read_text())
+    before.pop("timing")
+    after.pop("timing")
+    assert before == after
+
+    vout = tmp_path / "val"
+    rc = main(["validate", str(out / "certificate_np200.json"), str(out / "certificate_np300.json"),
+               "--environments", "10", "--out", str(vout), "--workers", "1", "--no-progress"])
+    assert rc in (0, 1)  # R = 8 certifies little; the command's job is to report it
+    text = capsys.readouterr().out
+    assert "Clopper-Pearson" in text
+    d = json.loads((vout / "validation_np300.json").read_text())
+    assert d["n_environments"] == 10 and len(d["interval"]) == 2
+    assert (vout / "validation_gaps.png").exists()
+
+
+def test_cli_errors_are_clear(tmp_path, capsys):
+    rc = main(["calibrate", "--environments", "3", "--epsilon", "2", "--out", str(tmp_path),
+               "--no-progress", "--workers", "1"])
+    assert rc == 2
+    assert "epsilon must be in (0, 1]" in capsys.readouterr().err
+
+
+def test_registration_is_cheap():
+    code = ("import sys; from nmpc_gap.cli import build_parser; build_parser(); "
+            "import nmpc_gap.calibration; "
+            "print(sorted(m for m in ('casadi', 'gymnasium', 'matplotlib', 'dask', "
+            "'distributed') if m in sys.modules))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert res.stdout.strip() == "[]"
+
+
+def test_bench_quick_report_shape(monkeypatch):
+    import importlib
+
+    bench = importlib.import_module("nmpc_gap.calibration.bench")
+    fake = {"machine": {"cpu": "x", "cores": "2", "python": "3", "numpy": "2"},
+            "available_cpus": 2, "quick": True, "n_environments": 60, "load_before": [1, 1, 1],
+            "calibration_seconds_1_worker": 4.0, "calibration_seconds_2_workers": 2.2,
+            "speedup": 1.8, "identical_certificates": True, "bound": 0.03, "confidence": 0.45,
+            "seconds_per_environment": 0.05, "dense_checked": 6, "dense_beaten": 0,
+            "dense_max_beaten_by": 0.0, "ipopt": {"solves": 10, "failures": 2, "statuses": {}},
+            "validation_environments": 100, "validation_seconds": 3.0,
+            "validation_rate": 33.3, "validation_50000_extrapolated_seconds": 1500.0,
+            "validation_fraction_under": 0.99, "validation_cutoff": 0.02,
+            "load_after": [1, 1, 1]}
+    md = bench.report(fake)
+    assert "| speed-up 1 -> 2 workers | 1.80x |" in md and "nmpc-gap bench calibration" in md
