@@ -71,7 +71,7 @@ def feasible_kernel(
     W: np.ndarray,  # (n, 2) waypoints
     params: np.ndarray,  # see PARAMS
     others: np.ndarray,  # (H, m, 2) predicted other-agent positions
-    pad: np.ndarray,  # (rows + 2, cols + 2) bool obstacle mask with a False border
+    pad: np.ndarray,  # (rows + 2, cols + 2) bool obstacle mask with a blocked border
     out: np.ndarray,  # (n,) bool
 ) -> None:
     px0, py0, th0, h_f, dt, kv, kw, vmax, wmax, margin = params[:10]
@@ -122,3 +122,35 @@ def feasible_kernel(
                     ok = False
                     break
         out[i] = ok
+
+
+@numba.njit(cache=True, fastmath=False, nogil=True)
+def lattice_values(
+    W: np.ndarray,  # (n, 2) points
+    ok: np.ndarray,  # (n,) bool: evaluate S only here
+    grid: np.ndarray,  # x0, y0, x1, y1, sx, sy of the lattice
+    values: np.ndarray,  # (ny, nx) lattice values of S
+    fill: float,  # cost where not ok
+    out: np.ndarray,  # (n,) float
+) -> None:
+    """``S`` where ``ok`` else ``fill``: :meth:`nmpc_gap.distance_field.DistanceField.__call__`
+    (bilinear on the lattice, clipped to W) with the same arithmetic, for finite points."""
+    x0, y0, x1, y1, sx, sy = grid[0], grid[1], grid[2], grid[3], grid[4], grid[5]
+    ny, nx = values.shape
+    for i in range(W.shape[0]):
+        if not ok[i]:
+            out[i] = fill
+            continue
+        u = (min(max(W[i, 0], x0), x1) - x0) * sx
+        v = (min(max(W[i, 1], y0), y1) - y0) * sy
+        a = min(int(u), nx - 2)
+        b = min(int(v), ny - 2)
+        tx = u - a
+        ty = v - b
+        v00 = values[b, a]
+        v10 = values[b, a + 1]
+        v01 = values[b + 1, a]
+        v11 = values[b + 1, a + 1]
+        lower = v00 + tx * (v10 - v00)
+        upper = v01 + tx * (v11 - v01)
+        out[i] = lower + ty * (upper - lower)

@@ -81,6 +81,13 @@ def _layout(scene: Scene) -> _Layout:
 
 
 @functools.cache
+def _numba_lattice() -> Any:
+    from ._mpc_numba import lattice_values
+
+    return lattice_values
+
+
+@functools.cache
 def _numba_kernel() -> Any:
     """The compiled feasibility kernel, or None when numba is not installed."""
     try:
@@ -342,7 +349,16 @@ class WaypointProblem:
         """Augmented cost (eq. NMPC-B): ``S(w)`` if :meth:`feasible`, else ``infeasible_cost``."""
         W = np.asarray(waypoints, dtype=float)
         ok = self.feasible(W)
-        return np.where(ok, self.field(W), self.config.infeasible_cost)
+        if self._kernel is None:
+            return np.where(ok, self.field(W), self.config.infeasible_cost)
+        f = self.field
+        grid = np.array([f.xs[0], f.ys[0], f.xs[-1], f.ys[-1],
+                         (f.xs.size - 1) / (f.xs[-1] - f.xs[0]),
+                         (f.ys.size - 1) / (f.ys[-1] - f.ys[0])])  # fmt: skip
+        out = np.empty(W.shape[0])
+        _numba_lattice()(np.ascontiguousarray(W), ok, grid, f.values,
+                         self.config.infeasible_cost, out)  # fmt: skip
+        return out
 
     def tie_break(self, waypoints: np.ndarray) -> np.ndarray:
         """Score among exactly tied costs: distance to the nearest goal-cell centre."""
