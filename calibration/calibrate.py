@@ -54,6 +54,7 @@ import numpy as np
 from nmpc_gap import __version__
 from nmpc_gap._validation import check_positive_int, check_probability
 from nmpc_gap.arena import SceneDistribution
+from nmpc_gap.binomial import clopper_pearson_upper
 from nmpc_gap.mpc import MPCConfig, PercentileMPC, WaypointProblem
 from nmpc_gap.mpc_certificate import CalibrationCertificate, config_hash
 from nmpc_gap.repeated import RepeatedGapCertificate
@@ -424,10 +425,7 @@ def reference_figures(records: Sequence[dict[str, Any]], k: int,
     n_checked = len(dense)
     upper = None
     if n_checked:
-        from scipy import stats
-
-        nb = len(beaten)
-        upper = 1.0 if nb == n_checked else float(stats.beta.ppf(0.95, nb + 1, n_checked - nb))
+        upper = clopper_pearson_upper(len(beaten), n_checked, 0.95)
     return {
         "settings": spec.reference.to_dict(),
         "closed_loop": asdict(spec.closed_loop) if spec.states == "closed_loop" else None,

@@ -32,6 +32,7 @@ import numpy as np
 
 from nmpc_gap._validation import check_positive_int, check_probability
 from nmpc_gap.arena import SceneDistribution
+from nmpc_gap.binomial import clopper_pearson
 from nmpc_gap.certificates import CertificateError
 from nmpc_gap.mpc import MPCConfig
 from nmpc_gap.mpc_certificate import CalibrationCertificate, config_hash, diff_configs
@@ -46,20 +47,6 @@ from .calibrate import (
 from .reference import ReferenceSettings
 
 __all__ = ["ValidationResult", "validate", "clopper_pearson", "spec_from_certificates"]
-
-
-def clopper_pearson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
-    """Exact (Clopper-Pearson) two-sided ``level`` interval for a binomial proportion ``k/n``."""
-    from scipy import stats
-
-    n = check_positive_int("n", n)
-    k = check_positive_int("k", k, minimum=0)
-    if k > n:
-        raise ValueError(f"k must be <= n, got k={k}, n={n}")
-    a = 1.0 - check_probability("level", level, high_open=True)
-    lo = 0.0 if k == 0 else float(stats.beta.ppf(a / 2, k, n - k + 1))
-    hi = 1.0 if k == n else float(stats.beta.ppf(1 - a / 2, k + 1, n - k))
-    return lo, hi
 
 
 @dataclass(frozen=True, eq=False)

@@ -22,6 +22,7 @@ import numpy as np
 
 from . import sample_size
 from ._validation import as_generator, check_costs, check_positive_int, check_probability
+from .binomial import clopper_pearson_upper
 from .certificates import SerializableCertificate
 from .percentile import CostFunction
 from .spaces import Space
@@ -31,16 +32,11 @@ __all__ = ["SolutionCertificate", "certify_solution", "percentile_lower_bound"]
 
 def percentile_lower_bound(n_better: Any, n_samples: Any, confidence: float) -> Any:
     """``1 - BetaInv(confidence; k + 1, N - k)`` (0 when ``k = N``); vectorised over ``k``."""
-    from scipy import stats
-
-    conf = check_probability("confidence", confidence, high_open=True)
     k = np.asarray(n_better)
     n = np.asarray(n_samples)
     if np.any(k < 0) or np.any(k > n) or np.any(n < 1):
         raise ValueError(f"need 0 <= n_better <= n_samples and n_samples >= 1, got {k}/{n}")
-    room = np.maximum(n - k, 1)
-    upper = np.where(k < n, stats.beta.ppf(conf, k + 1, room), 1.0)
-    out = 1.0 - upper
+    out = 1.0 - np.asarray(clopper_pearson_upper(k, n, confidence))
     return float(out) if out.ndim == 0 else out
 
 

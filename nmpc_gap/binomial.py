@@ -13,7 +13,7 @@ import numpy as np
 
 from ._validation import check_positive_int, check_probability
 
-__all__ = ["clopper_pearson", "clopper_pearson_lower"]
+__all__ = ["clopper_pearson", "clopper_pearson_lower", "clopper_pearson_upper"]
 
 
 def clopper_pearson(successes: int, trials: int, level: float = 0.95) -> tuple[float, float]:
@@ -50,4 +50,20 @@ def clopper_pearson_lower(n_exceed: Any, n_samples: Any, confidence: float) -> A
         raise ValueError(f"need 0 <= n_exceed <= n_samples and n_samples >= 1, got {k}/{n}")
     safe_k = np.maximum(k, 1)
     out = np.where(k > 0, stats.beta.ppf(1.0 - conf, safe_k, n - k + 1), 0.0)
+    return float(out) if out.ndim == 0 else out
+
+
+def clopper_pearson_upper(successes: Any, trials: Any, confidence: float) -> Any:
+    """One-sided upper bound ``BetaInv(confidence; k + 1, n - k)`` (1 if ``k = n``).
+
+    Vectorised over ``successes``; ``P[p <= bound] >= confidence`` for ``k ~ Bin(n, p)``.
+    """
+    from scipy import stats
+
+    conf = check_probability("confidence", confidence, high_open=True)
+    k = np.asarray(successes)
+    n = np.asarray(trials)
+    if np.any(k < 0) or np.any(k > n) or np.any(n < 1):
+        raise ValueError(f"need 0 <= successes <= trials and trials >= 1, got {k}/{n}")
+    out = np.where(k < n, stats.beta.ppf(conf, k + 1, np.maximum(n - k, 1)), 1.0)
     return float(out) if out.ndim == 0 else out
