@@ -186,12 +186,11 @@ def project(problem: WaypointProblem, points: np.ndarray) -> tuple[np.ndarray, n
     which ``inside`` (``space.contains``) reports.
 
     Why the inset: the reference is the optimum up to sets of zero area (no sampling controller
-    can ever draw a point of a line). On the boundary of ``W`` the cost is not the limit of its
-    values inside: the outer edge of an obstacle cell that lies on the boundary of ``W`` is free
-    for :meth:`Scene.in_obstacle` while ``S`` there is the obstacle fill value, so a waypoint
-    exactly on that edge can be feasible and far cheaper than every waypoint near it. A clip onto
-    ``W`` itself would put search points exactly there; 1e-6 m inside changes ``J`` by at most
-    ~1e-6 elsewhere.
+    can ever draw a point of a line), and on the boundary of ``W`` the cost need not be the limit
+    of its values inside. (The case that motivated it, an obstacle edge on ``W``'s boundary
+    counted as free while ``S`` there was the obstacle fill value, is now blocked in
+    :meth:`Scene.in_obstacle` too; the inset stays as a guard.) 1e-6 m inside changes ``J`` by at
+    most ~1e-6 elsewhere.
     """
     sp = problem.space
     P = np.asarray(points, dtype=float).reshape(-1, 2)
