@@ -48,6 +48,7 @@ if TYPE_CHECKING:  # pragma: no cover
     )
 
 _LAZY = {
+    "bounds_data": "bounds_provider",
     "reference_optimum": "reference",
     "dense_check": "reference",
     "ReferenceSettings": "reference",
@@ -60,6 +61,7 @@ _LAZY = {
 }
 
 __all__ = [
+    "bounds_data",
     "CalibrationRun",
     "Checkpoint",
     "CheckpointError",

@@ -151,6 +151,8 @@ def run(
                 table,
             ),
             "",
+            "![Validation gaps, certified bound and empirical 99 % cutoff per N_p](nmpc.png)",
+            "",
             f"Bound exceeds the cutoff for every N_p: **{'yes' if covered else 'no'}** "
             f"(paper: yes). Bound falls as N_p grows: **{'yes' if decreasing else 'no'}** "
             "(paper: yes).",
