@@ -31,7 +31,7 @@ def test_clopper_pearson_matches_scipy():
         ci = stats.binomtest(k, n).proportion_ci(0.95, method="exact")
         assert lo == pytest.approx(ci.low, abs=1e-12)
         assert hi == pytest.approx(ci.high, abs=1e-12)
-    with pytest.raises(ValueError, match="k must be <= n"):
+    with pytest.raises(ValueError, match="successes must be <= trials"):
         clopper_pearson(5, 4)
 
 
