@@ -1,6 +1,7 @@
 """Installation and import hygiene, checked in fresh interpreters outside the repository."""
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -26,6 +27,13 @@ def test_core_import_is_light(tmp_path):
 
 def test_plain_install_imports_all_three_packages(tmp_path):
     """`pip install .` (not editable) ships nmpc_gap, nmpc_gap.envs, nmpc_gap.calibration."""
+    # build from a fresh copy: an in-tree build/ directory could hide a missing package
+    src = tmp_path / "src"
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(REPO / name, src / name)
+    for name in ("nmpc_gap", "envs", "calibration"):
+        shutil.copytree(REPO / name, src / name, ignore=shutil.ignore_patterns("__pycache__"))
     target = tmp_path / "site"
     subprocess.run(
         [
@@ -38,7 +46,7 @@ def test_plain_install_imports_all_three_packages(tmp_path):
             "--no-build-isolation",
             "--target",
             str(target),
-            str(REPO),
+            str(src),
         ],
         check=True,
         capture_output=True,
@@ -56,3 +64,25 @@ def test_plain_install_imports_all_three_packages(tmp_path):
     out = _run(code, tmp_path, env).split("\n")
     assert out[0].startswith(str(target)) and out[0].endswith("True True")
     assert out[1] == "True True"  # no top-level `envs` / `calibration` import names
+    # every subpackage the source tree has is installed: the CLI and each command import
+    cli = subprocess.run(
+        [sys.executable, "-m", "nmpc_gap", "--help"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
+    for command in ("plan", "simulate", "calibrate", "validate", "reproduce", "bench"):
+        assert command in cli
+    # package dir -> import path, as [tool.setuptools.package-dir] maps them
+    roots = {"nmpc_gap": "nmpc_gap", "envs": "nmpc_gap/envs", "calibration": "nmpc_gap/calibration"}
+    mapped = {
+        (pre + "/" + p.parent.relative_to(REPO / top).as_posix()).rstrip("/.")
+        for top, pre in roots.items()
+        for p in (REPO / top).glob("**/__init__.py")
+    }
+    installed = {
+        p.parent.relative_to(target).as_posix() for p in target.glob("nmpc_gap/**/__init__.py")
+    }
+    assert mapped <= installed, f"not installed: {sorted(mapped - installed)}"
