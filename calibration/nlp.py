@@ -11,24 +11,33 @@ waypoint ``w`` (2 decision variables)::
                 P x^j in W                                                     (h = -5 outside W)
                 r_min^2 <= ||w - P x_k||^2 <= r_max^2,  w in W                  (the annulus)
 
+Only constraints that some waypoint can make active enter the NLP (:func:`screen`): the
+rollout moves at most ``dt v_max`` per step (3.3 cm over the horizon), so obstacle cells, agents
+and the border of ``W`` beyond that reach cannot be met and are left out, which does not change
+the feasible set; the waypoint's own obstacle constraint uses the cells within ``r_max``. The
+waypoint is boxed to the annulus' bounding square clipped to ``W`` (IPOPT keeps its iterates
+inside the box; the annulus itself is a constraint).
+
 One parametric ``nlpsol`` is built per *problem structure* (:class:`NLPStructure`: horizon,
-number of other agents, obstacle slots, lattice shape, controller constants, IPOPT options) and
-cached per process (:func:`get_refiner`); every problem's data (state, the others' predicted
-positions, the nearest obstacle cells, the lattice values of ``S``) enters as the parameter vector,
-so nothing is rebuilt per problem. ``S`` is ``casadi.interpolant(name, "linear", [xs, ys], 1)``:
-the parametric variant whose coefficients are a second input, on the same lattice and value
-ordering as :meth:`nmpc_gap.distance_field.DistanceField.casadi_function`.
+numbers of screened agents and cells, whether ``W``'s border is within reach, the lattice window,
+controller constants, IPOPT options; a run meets a few dozen) and cached per process
+(:func:`get_refiner`); every problem's data (state, the agents' predicted positions, the cells,
+the lattice window of ``S``) enter as the parameter vector, so nothing is rebuilt per problem.
+
+``S`` is the lattice's bilinear interpolation on the window of nodes that covers the box
+(``ceil(2 r_max / h) + 2`` nodes per axis: 10 x 9 on the paper's grid), written in SX as the
+tensor product of hat functions ``sum_ij V_ij hat(u - i) hat(v - j)``, ``hat(t) = max(0,
+1 - |t|)``, which equals the interpolant of :class:`~nmpc_gap.distance_field.DistanceField` to
+rounding. (An earlier version passed all ~2 700 lattice values to a parametric
+``casadi.interpolant``; with the screening this cut a solve from ~4.8 ms to ~2.7 ms.)
 
 Obstacle cells enter as smooth signed distances to the cell rectangle: with
 ``q = |p - c| - b`` (centre ``c``, half-size ``b``),
 ``sd = sqrt(max(q, 0)^2 + delta^2) - delta + min(max(q_x, q_y), 0)`` (``delta = 1e-5`` m),
-which is C1 outside the cell and has a gradient pointing out of it inside. They apply to every
-rollout position and to the waypoint itself (a waypoint inside an obstacle is infeasible, as in
-:meth:`WaypointProblem.feasible`). Only cells within ``r_max`` of the robot can matter (the
-waypoint is within ``r_max``, the rollout within ``H dt v_max`` = 3.3 cm); a disc of radius
-0.2 m meets at most four of the 0.4 m x 0.48 m cells, and the structure has
-:data:`OBSTACLE_SLOTS` = 6 (unused slots hold a far-away dummy cell; should more cells ever be
-near, the nearest six are used — the model is only a guide).
+which is C1 outside the cell and has a gradient pointing out of it inside. They apply to the
+rollout positions and to the waypoint itself (a waypoint inside an obstacle is infeasible, as in
+:meth:`WaypointProblem.feasible`). A disc of radius 0.2 m meets at most four of the
+0.4 m x 0.48 m cells; at most :data:`OBSTACLE_SLOTS` = 6 (the nearest) are used.
 
 The smooth model is only a guide: every refined point is re-scored with the numpy augmented cost
 ``J`` of :class:`nmpc_gap.mpc.WaypointProblem` (the controller's own), so a model error can only
@@ -50,18 +59,23 @@ from nmpc_gap.unicycle import U_HIGH
 
 __all__ = [
     "IpoptSettings",
+    "ActiveSet",
     "NLPStructure",
     "Refinement",
     "RefinementNLP",
     "get_refiner",
     "clear_cache",
     "OBSTACLE_SLOTS",
+    "SCREEN_TOLERANCE",
+    "screen",
 ]
 
 OBSTACLE_SLOTS: int = 6
-"""Obstacle cells per NLP (cells within ``r_max`` of the robot; at most 4 on the paper's grid)."""
+"""Most obstacle cells the waypoint constraint uses (those within ``r_max``; at most 4 on the
+paper's grid)."""
 
-_DUMMY_CELL = (100.0, 100.0, 0.1, 0.1)  # centre far outside W: the constraint is never active
+SCREEN_TOLERANCE: float = 1e-3
+"""Slack (m) on every distance :func:`screen` compares, so rounding never drops a constraint."""
 _SD_DELTA = 1e-5
 
 
@@ -123,7 +137,7 @@ class IpoptSettings:
         return {
             "print_time": False,
             "error_on_fail": False,
-            "calc_lam_p": False,  # 2700 parameters: their multipliers cost ~4 ms per solve
+            "calc_lam_p": False,  # parameter multipliers are not needed
             "ipopt.print_level": 0,
             "ipopt.sb": "yes",
             "ipopt.max_iter": self.max_iter,
@@ -142,13 +156,93 @@ class IpoptSettings:
 
 
 @dataclass(frozen=True)
+class ActiveSet:
+    """The constraints of one problem that can be active for some waypoint (see :func:`screen`).
+
+    Attributes
+    ----------
+    waypoint_cells : ndarray (k, 4)
+        ``[cx, cy, hx, hy]`` of the obstacle cells within ``r_max`` of the robot (nearest first,
+        at most :data:`OBSTACLE_SLOTS`); the waypoint must lie outside them.
+    rollout_cells : ndarray (k', 4)
+        The cells within the rollout's reach ``H dt v_max`` (+ :data:`SCREEN_TOLERANCE`); every
+        rollout position must lie outside them.
+    agents : ndarray (a,) of int
+        Indices of the uncontrolled agents that some rollout step can come within the margin of.
+    workspace : bool
+        The rollout can reach the border of ``W``.
+    """
+
+    waypoint_cells: np.ndarray
+    rollout_cells: np.ndarray
+    agents: np.ndarray
+    workspace: bool
+
+
+def screen(problem: WaypointProblem) -> ActiveSet:
+    """The constraints of ``problem`` that can be active; the others hold for every waypoint.
+
+    Exact, by the reach of the rollout: each step moves at most ``dt v_max``, so the ``j``-th
+    rollout position is within ``j dt v_max`` of the robot whatever the waypoint. An obstacle
+    cell farther than ``H dt v_max``, an agent whose predicted position ``o^j`` is farther than
+    ``margin + j dt v_max`` at every step, and the border of ``W`` when it is farther than
+    ``H dt v_max`` cannot be met, so leaving their constraints out of the NLP does not change
+    its feasible set (all distances get :data:`SCREEN_TOLERANCE` of slack against rounding).
+    The waypoint itself lies within ``r_max``, which selects the waypoint's cells.
+    """
+    c = problem.config
+    scene = problem.scene
+    p0 = problem.state[:2]
+    step = c.dt * float(U_HIGH[0])
+    reach = c.horizon * step + SCREEN_TOLERANCE
+    empty = np.empty((0, 4))
+    wp_cells = roll_cells = empty
+    if scene.obstacles:
+        lows = np.array([scene.cell_bounds(r, q)[0] for r, q in scene.obstacles])
+        highs = np.array([scene.cell_bounds(r, q)[1] for r, q in scene.obstacles])
+        centre, half = 0.5 * (lows + highs), 0.5 * (highs - lows)
+        dist = np.linalg.norm(np.maximum(np.abs(p0 - centre) - half, 0.0), axis=1)
+        order = np.argsort(dist, kind="stable")
+        near = order[dist[order] <= c.r_max + SCREEN_TOLERANCE][:OBSTACLE_SLOTS]
+        cells = np.concatenate([centre, half], axis=1)
+        wp_cells = cells[near]
+        roll_cells = cells[order[dist[order] <= reach]]
+    traj = np.asarray(problem.others_trajectory, dtype=float)  # (H, m, 2)
+    if traj.shape[1]:
+        d = np.linalg.norm(traj - p0, axis=2)  # (H, m)
+        slack = c.barrier_margin + step * np.arange(1, c.horizon + 1) + SCREEN_TOLERANCE
+        agents = np.flatnonzero(np.any(d <= slack[:, None], axis=0))
+    else:
+        agents = np.empty(0, dtype=np.intp)
+    to_border = min(float(np.min(p0 - WORKSPACE_LOW)), float(np.min(WORKSPACE_HIGH - p0)))
+    return ActiveSet(waypoint_cells=wp_cells, rollout_cells=roll_cells, agents=agents,
+                     workspace=to_border <= reach)
+
+
+def _window_shape(field_shape: tuple[int, int], spacing: tuple[float, float],
+                  r_max: float) -> tuple[int, int]:
+    """``(nx, ny)`` lattice nodes that cover any ``2 r_max`` square: ``ceil(2 r_max / h) + 2``."""
+    ny, nx = field_shape
+    hx, hy = spacing
+    return (min(nx, math.ceil(2.0 * r_max / hx - 1e-9) + 2),
+            min(ny, math.ceil(2.0 * r_max / hy - 1e-9) + 2))
+
+
+@dataclass(frozen=True)
 class NLPStructure:
-    """Everything that fixes the symbolic NLP (the cache key); problem data are parameters."""
+    """Everything that fixes the symbolic NLP (the cache key); problem data are parameters.
+
+    The counts come from :func:`screen`: one structure per combination of active constraint
+    counts, so a run meets a few dozen structures, each built once per process.
+    """
 
     horizon: int
-    n_others: int
-    lattice_x: tuple[float, ...]
-    lattice_y: tuple[float, ...]
+    n_agents: int
+    n_waypoint_cells: int
+    n_rollout_cells: int
+    workspace: bool
+    window: tuple[int, int]
+    spacing: tuple[float, float]
     dt: float
     linear_gain: float
     angular_gain: float
@@ -160,14 +254,21 @@ class NLPStructure:
     ipopt: IpoptSettings
 
     @classmethod
-    def of(cls, problem: WaypointProblem, ipopt: IpoptSettings) -> NLPStructure:
+    def of(cls, problem: WaypointProblem, ipopt: IpoptSettings,
+           active: ActiveSet | None = None) -> NLPStructure:
         c = problem.config
         f = problem.field
+        a = screen(problem) if active is None else active
+        spacing = ((float(f.xs[-1]) - float(f.xs[0])) / (f.xs.size - 1),
+                   (float(f.ys[-1]) - float(f.ys[0])) / (f.ys.size - 1))
         return cls(
             horizon=int(c.horizon),
-            n_others=int(problem.others.shape[0]),
-            lattice_x=tuple(float(v) for v in f.xs),
-            lattice_y=tuple(float(v) for v in f.ys),
+            n_agents=int(a.agents.size),
+            n_waypoint_cells=int(a.waypoint_cells.shape[0]),
+            n_rollout_cells=int(a.rollout_cells.shape[0]),
+            workspace=bool(a.workspace),
+            window=_window_shape(f.values.shape, spacing, float(c.r_max)),
+            spacing=spacing,
             dt=float(c.dt),
             linear_gain=float(c.linear_gain),
             angular_gain=float(c.angular_gain),
@@ -207,36 +308,45 @@ class Refinement:
     success: bool
 
 
+def _outside(x: Any, y: Any, cell: Any) -> Any:
+    """Smooth signed distance of ``(x, y)`` to the rectangle ``cell = [cx, cy, hx, hy]``."""
+    import casadi as ca
+
+    qx = ca.fabs(x - cell[0]) - cell[2]
+    qy = ca.fabs(y - cell[1]) - cell[3]
+    out = ca.sqrt(ca.fmax(qx, 0) ** 2 + ca.fmax(qy, 0) ** 2 + _SD_DELTA**2)
+    return out - _SD_DELTA + ca.fmin(ca.fmax(qx, qy), 0)
+
+
 class RefinementNLP:
-    """The parametric IPOPT NLP of one :class:`NLPStructure` (build once, solve many)."""
+    """The parametric IPOPT NLP of one :class:`NLPStructure` (build once, solve many).
+
+    Parameter vector (:meth:`parameters`): ``[state (3), others' predictions (H, a, 2),
+    waypoint cells (k, 4), rollout cells (k', 4), window origin (2), window values (ny', nx')]``.
+    """
 
     def __init__(self, structure: NLPStructure) -> None:
         import casadi as ca
 
         self.structure = s = structure
-        H, m, K = s.horizon, s.n_others, OBSTACLE_SLOTS
-        xs = np.asarray(s.lattice_x)
-        ys = np.asarray(s.lattice_y)
-        self._n_coef = xs.size * ys.size
+        H, m = s.horizon, s.n_agents
+        kw, kr = s.n_waypoint_cells, s.n_rollout_cells
+        wx, wy = s.window
+        hx, hy = s.spacing
 
-        # rollout and constraints in SX (fast), the S lookup as an MX interpolant call
         w = ca.SX.sym("w", 2)
         state = ca.SX.sym("state", 3)
-        others = ca.SX.sym("others", 2 * m * H)  # (H, m, 2) row-major
-        cells = ca.SX.sym("cells", 4 * K)  # (K, [cx, cy, hx, hy])
+        others = ca.SX.sym("others", 2 * m * H)  # (H, a, 2) row-major
+        wp_cells = ca.SX.sym("waypoint_cells", 4 * kw)
+        roll_cells = ca.SX.sym("rollout_cells", 4 * kr)
+        origin = ca.SX.sym("origin", 2)
+        coef = ca.SX.sym("window", wx * wy)  # (ny', nx') row-major, like DistanceField.values
         px, py, th = state[0], state[1], state[2]
         g: list[Any] = []
         lbg: list[float] = []
         ubg: list[float] = []
-        def outside(x: Any, y: Any, k: int) -> Any:
-            cx, cy, hx, hy = (cells[4 * k + i] for i in range(4))
-            qx = ca.fabs(x - cx) - hx
-            qy = ca.fabs(y - cy) - hy
-            out = ca.sqrt(ca.fmax(qx, 0) ** 2 + ca.fmax(qy, 0) ** 2 + _SD_DELTA**2)
-            return out - _SD_DELTA + ca.fmin(ca.fmax(qx, qy), 0)
-
-        for k in range(K):  # the waypoint itself outside the obstacles
-            g.append(outside(w[0], w[1], k))
+        for k in range(kw):  # the waypoint itself outside the obstacles
+            g.append(_outside(w[0], w[1], wp_cells[4 * k:4 * k + 4]))
             lbg.append(0.0)
             ubg.append(math.inf)
         for j in range(H):
@@ -253,61 +363,84 @@ class RefinementNLP:
                 g.append((px - others[k0]) ** 2 + (py - others[k0 + 1]) ** 2)
                 lbg.append(s.barrier_margin**2)
                 ubg.append(math.inf)
-            for k in range(K):
-                g.append(outside(px, py, k))
+            for k in range(kr):
+                g.append(_outside(px, py, roll_cells[4 * k:4 * k + 4]))
                 lbg.append(0.0)
                 ubg.append(math.inf)
-            g.extend([px, py])
-            lbg.extend([float(WORKSPACE_LOW[0]), float(WORKSPACE_LOW[1])])
-            ubg.extend([float(WORKSPACE_HIGH[0]), float(WORKSPACE_HIGH[1])])
+            if s.workspace:
+                g.extend([px, py])
+                lbg.extend([float(WORKSPACE_LOW[0]), float(WORKSPACE_LOW[1])])
+                ubg.extend([float(WORKSPACE_HIGH[0]), float(WORKSPACE_HIGH[1])])
         d = w - state[:2]
         g.append(ca.dot(d, d))
         lbg.append(s.r_min**2)
         ubg.append(s.r_max**2)
-        data = ca.vertcat(state, others, cells)
-        constraints = ca.Function("rollout_constraints", [w, data], [ca.vertcat(*g)])
 
-        lut = ca.interpolant("S_lattice", "linear", [xs, ys], 1)
-        wm = ca.MX.sym("w", 2)
-        dm = ca.MX.sym("data", data.numel())
-        coef = ca.MX.sym("coef", self._n_coef)
-        nlp = {"x": wm, "p": ca.vertcat(dm, coef), "f": lut(wm, coef), "g": constraints(wm, dm)}
+        # S on the window: bilinear interpolation written as a tensor product of hat functions,
+        # S(w) = sum_ij V[j, i] hat(u - i) hat(v - j), hat(t) = max(0, 1 - |t|), exact on a
+        # uniform lattice for (u, v) inside the window (the box bounds keep w there)
+        u = (w[0] - origin[0]) / hx
+        vv = (w[1] - origin[1]) / hy
+        hat_u = ca.vertcat(*[ca.fmax(0, 1 - ca.fabs(u - i)) for i in range(wx)])
+        hat_v = ca.vertcat(*[ca.fmax(0, 1 - ca.fabs(vv - j)) for j in range(wy)])
+        objective = ca.dot(hat_v, ca.mtimes(ca.reshape(coef, wx, wy).T, hat_u))
+
+        data = ca.vertcat(state, others, wp_cells, roll_cells)
+        self._n_data = data.numel()
+        constraints = ca.Function("rollout_constraints", [w, data], [ca.vertcat(*g)])
+        p = ca.vertcat(data, origin, coef)
+        nlp = {"x": w, "p": p, "f": objective, "g": ca.vertcat(*g)}
         self._solver = ca.nlpsol("reference_refinement", "ipopt", nlp, s.ipopt.options())
+        self._objective = ca.Function("S_window", [w, p], [objective])
         self._lbg = np.array(lbg)
         self._ubg = np.array(ubg)
-        self._lbx = np.asarray(WORKSPACE_LOW, dtype=float)
-        self._ubx = np.asarray(WORKSPACE_HIGH, dtype=float)
         self._constraints = constraints
 
     # ----------------------------------------------------------------- parameters
+    def _check(self, problem: WaypointProblem, active: ActiveSet) -> None:
+        key = NLPStructure.of(problem, self.structure.ipopt, active)
+        if key != self.structure:
+            raise ValueError("problem does not have this NLP's structure; use get_refiner(problem)")
+
     def parameters(self, problem: WaypointProblem) -> np.ndarray:
-        """The parameter vector of ``problem``: state, others (H, m, 2), cells, S lattice."""
-        s = self.structure
-        scene = problem.scene
+        """The parameter vector of ``problem`` (see the class docstring)."""
+        a = screen(problem)
+        self._check(problem, a)
+        origin, window = self._window(problem)
+        traj = np.asarray(problem.others_trajectory, dtype=float)[:, a.agents]  # (H, a, 2)
+        return np.concatenate([problem.state, traj.ravel(), a.waypoint_cells.ravel(),
+                               a.rollout_cells.ravel(), origin, window.ravel()])
+
+    def _window(self, problem: WaypointProblem) -> tuple[np.ndarray, np.ndarray]:
+        """Origin and values of the lattice window that covers :meth:`box`."""
+        f = problem.field
+        wx, wy = self.structure.window
+        hx, hy = self.structure.spacing
+        lo, hi = self.box(problem)
+        i0 = min(max(math.floor((lo[0] - f.xs[0]) / hx), 0), f.xs.size - wx)
+        j0 = min(max(math.floor((lo[1] - f.ys[0]) / hy), 0), f.ys.size - wy)
+        if f.xs[i0 + wx - 1] < hi[0] or f.ys[j0 + wy - 1] < hi[1]:  # cannot happen (see shape)
+            raise RuntimeError("lattice window does not cover the waypoint box")
+        return (np.array([f.xs[i0], f.ys[j0]]),
+                np.asarray(f.values[j0:j0 + wy, i0:i0 + wx], dtype=float))
+
+    def box(self, problem: WaypointProblem) -> tuple[np.ndarray, np.ndarray]:
+        """``(lbx, ubx)``: the annulus' bounding square clipped to ``W`` (IPOPT stays inside)."""
         p0 = problem.state[:2]
-        cells = np.tile(np.asarray(_DUMMY_CELL), (OBSTACLE_SLOTS, 1))
-        if scene.obstacles:
-            lows = np.array([scene.cell_bounds(r, c)[0] for r, c in scene.obstacles])
-            highs = np.array([scene.cell_bounds(r, c)[1] for r, c in scene.obstacles])
-            centre, half = 0.5 * (lows + highs), 0.5 * (highs - lows)
-            dist = np.linalg.norm(np.maximum(np.abs(p0 - centre) - half, 0.0), axis=1)
-            near = np.flatnonzero(dist <= s.r_max + 1e-6)
-            near = near[np.argsort(dist[near], kind="stable")][:OBSTACLE_SLOTS]
-            cells[: near.size, :2] = centre[near]
-            cells[: near.size, 2:] = half[near]
-        traj = np.asarray(problem.others_trajectory, dtype=float)  # (H, m, 2)
-        return np.concatenate([problem.state, traj.ravel(), cells.ravel(),
-                               problem.field.values.ravel(order="C")])
+        r = self.structure.r_max
+        return (np.maximum(p0 - r, WORKSPACE_LOW).astype(float),
+                np.minimum(p0 + r, WORKSPACE_HIGH).astype(float))
 
     # ----------------------------------------------------------------- solving
     def refine(self, problem: WaypointProblem, starts: np.ndarray,
                parameters: np.ndarray | None = None) -> list[Refinement]:
         """Run IPOPT from each row of ``starts`` ``(k, 2)``; exceptions are caught, recorded."""
         p = self.parameters(problem) if parameters is None else parameters
+        lbx, ubx = self.box(problem)
         out = []
         for x0 in np.asarray(starts, dtype=float).reshape(-1, 2):
             try:
-                res = self._solver(x0=x0, p=p, lbx=self._lbx, ubx=self._ubx,
+                res = self._solver(x0=np.clip(x0, lbx, ubx), p=p, lbx=lbx, ubx=ubx,
                                    lbg=self._lbg, ubg=self._ubg)
                 st = self._solver.stats()
                 x = np.asarray(res["x"], dtype=float).reshape(2)
@@ -326,8 +459,11 @@ class RefinementNLP:
     def constraint_values(self, problem: WaypointProblem, w: Any) -> np.ndarray:
         """The smooth constraint vector ``g(w)`` (for tests / diagnostics)."""
         p = self.parameters(problem)
-        n_data = p.size - self._n_coef
-        return np.asarray(self._constraints(np.asarray(w, float), p[:n_data])).ravel()
+        return np.asarray(self._constraints(np.asarray(w, float), p[:self._n_data])).ravel()
+
+    def objective(self, problem: WaypointProblem, w: Any) -> float:
+        """The NLP's ``S(w)`` (for tests: equals :attr:`WaypointProblem.field` in the box)."""
+        return float(self._objective(np.asarray(w, float), self.parameters(problem)))
 
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:

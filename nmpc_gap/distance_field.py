@@ -45,7 +45,7 @@ Accuracy (defaults ``k = 8``, ``max_offset = 4``; measured against exact answers
 sampled scenes, against an independent visibility-graph geodesic, at most 1.9 cm absolute,
 2.2 % relative where ``S > 0.5`` and 1.5 % where ``S > 1``. Besides the lattice metric, the error
 is bilinear interpolation where ``S`` has a kink (at an obstacle corner and on the ridges where
-two routes tie), which shrinks like ``1 / k``. Building takes ~7-8 ms per scene after a one-off
+two routes tie), which shrinks like ``1 / k``. Building takes ~2 ms per scene after a one-off
 ~20 ms per process for the scene-independent lattice geometry; evaluation runs at ~1.3e7
 points/s for 1e6 points (~2e7 for batches of 1000).
 
@@ -202,12 +202,14 @@ class DistanceField:
 
         # ---- edges: every candidate edge at once
         src, dst = geo.src, geo.dst
-        ok = endpoint_ok[src] & endpoint_ok[dst] & ~blocked_d[geo.mid_q].any(axis=1)
+        enters = blocked_d[geo.mid_patterns].any(axis=1)[geo.mid_inverse]
+        ok = endpoint_ok[src] & endpoint_ok[dst] & ~enters
         g_src, g_dst = in_graph[src], in_graph[dst]
         both = ok & g_src & g_dst
-        graph = csr_matrix((geo.length[both], (src[both], dst[both])), shape=(n_nodes, n_nodes))
+        weights = np.where(both[geo.csr_edge], geo.csr_length, np.inf)  # inf: no edge
+        graph = csr_matrix((weights, geo.csr_indices, geo.csr_indptr), shape=(n_nodes, n_nodes))
         sources = np.flatnonzero(goal_node & in_graph)
-        values = dijkstra(graph, directed=False, indices=sources, min_only=True)
+        values = dijkstra(graph, directed=True, indices=sources, min_only=True)
 
         reach = np.isfinite(values) & in_graph
         max_reach = float(values[reach].max()) if reach.any() else 0.0
@@ -373,12 +375,33 @@ class _LatticeGeometry:
     di: np.ndarray
     dj: np.ndarray
     length: np.ndarray
-    mid_q: np.ndarray  # (n_edges, n_pieces) doubled-grid index of each piece's midpoint
+    mid_patterns: np.ndarray  # (n_patterns, n_pieces) distinct rows of the doubled-grid index
+    mid_inverse: np.ndarray  # (n_edges,) each edge's row of mid_patterns (its pieces' midpoints)
+    csr_indices: np.ndarray  # both directions of every candidate edge, in CSR order
+    csr_indptr: np.ndarray
+    csr_edge: np.ndarray  # candidate edge of each CSR entry
+    csr_length: np.ndarray
 
 
 def _doubled(coord: np.ndarray, scale: int) -> np.ndarray:
     """Doubled-grid index of integer coordinates on lines every ``scale`` units."""
     return 2 * (coord // scale) + (coord % scale != 0)
+
+
+def _unique_rows(a: np.ndarray, n_values: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(a, axis=0, return_inverse=True)`` for ints in ``[0, n_values)``, fast.
+
+    Each row is packed into one int64 when it fits (a 1-D unique is ~10x faster than the
+    row-wise one), else falls back to ``axis=0``.
+    """
+    bits = max(1, int(n_values - 1).bit_length())
+    if bits * a.shape[1] > 63:
+        u, inv = np.unique(a, axis=0, return_inverse=True)
+        return u, inv.reshape(-1)
+    shifts = (bits * np.arange(a.shape[1] - 1, -1, -1)).astype(np.int64)
+    keys = (a.astype(np.int64) << shifts).sum(axis=1)
+    _, first, inv = np.unique(keys, return_index=True, return_inverse=True)
+    return a[first], inv.reshape(-1)
 
 
 @functools.lru_cache(maxsize=16)
@@ -430,6 +453,18 @@ def _lattice_geometry(rows: int, cols: int, k: int, max_offset: int) -> _Lattice
         mid_l.append(mq.reshape(n_pieces, n).T)
     rl = qr // 2 + (qr % 2)
     cl = qc // 2 + (qc % 2)
+    src, dst = np.concatenate(src_l), np.concatenate(dst_l)
+    length = np.concatenate(len_l)
+    # ~45 edges share each pattern of pieces: classify the patterns, then look the edges up
+    patterns, inverse = _unique_rows(np.concatenate(mid_l), q_cols * q_rows)
+    # a fixed CSR structure with both directions (Dijkstra then needs no symmetrisation);
+    # per scene only the weights change (inf = blocked)
+    n_nodes = nx * ny
+    both_src = np.concatenate([src, dst])
+    order = np.lexsort((np.concatenate([dst, src]), both_src))
+    indptr = np.zeros(n_nodes + 1, dtype=np.int32)
+    np.cumsum(np.bincount(both_src, minlength=n_nodes), out=indptr[1:])
+    edge = np.concatenate([np.arange(src.size)] * 2)[order]
     geo = _LatticeGeometry(
         nx=nx,
         ny=ny,
@@ -442,14 +477,20 @@ def _lattice_geometry(rows: int, cols: int, k: int, max_offset: int) -> _Lattice
         pad_cl=cl,
         pad_ch=qc // 2 + 1,
         node_q=node_q,
-        src=np.concatenate(src_l),
-        dst=np.concatenate(dst_l),
+        src=src,
+        dst=dst,
         di=np.concatenate(di_l),
         dj=np.concatenate(dj_l),
-        length=np.concatenate(len_l),
-        mid_q=np.ascontiguousarray(np.concatenate(mid_l)).astype(np.int32),
+        length=length,
+        mid_patterns=np.ascontiguousarray(patterns).astype(np.int32),
+        mid_inverse=inverse.reshape(-1).astype(np.intp),
+        csr_indices=np.concatenate([dst, src])[order].astype(np.int32),
+        csr_indptr=indptr,
+        csr_edge=edge,
+        csr_length=length[edge],
     )
-    for arr in (geo.xs, geo.ys, geo.node_q, geo.src, geo.dst, geo.length, geo.mid_q):
+    for arr in (geo.xs, geo.ys, geo.node_q, geo.src, geo.dst, geo.length, geo.mid_patterns,
+                geo.mid_inverse, geo.csr_indices, geo.csr_indptr, geo.csr_edge, geo.csr_length):
         arr.setflags(write=False)
     return geo
 

@@ -95,11 +95,94 @@ def test_dense_check_rejects_bad_reference():
 
 def test_nlp_is_built_once_per_structure():
     nlp.clear_cache()
-    a, b = _problems(2)
+    probs = _problems(30)
+    by_key: dict[nlp.NLPStructure, list[WaypointProblem]] = {}
+    for p in probs:
+        by_key.setdefault(nlp.NLPStructure.of(p, nlp.IpoptSettings()), []).append(p)
+    a, b = max(by_key.values(), key=len)[:2]
     ra = nlp.get_refiner(a)
     assert nlp.get_refiner(b) is ra  # same structure: reused, scene data are parameters
-    c = WaypointProblem(b.scene, b.state, others=np.empty((0, 2)))
-    assert nlp.get_refiner(c) is not ra  # other number of agents: another structure
+    assert len(by_key) < len(probs) / 2  # a few structures serve many problems
+    near = np.array([[b.state[0] + 0.2, b.state[1]]])  # an agent within reach: its constraints
+    c = WaypointProblem(b.scene, b.state, others=near)
+    d = WaypointProblem(b.scene, b.state, others=np.empty((0, 2)))
+    assert nlp.screen(c).agents.tolist() == [0] and nlp.screen(d).agents.size == 0
+    assert nlp.get_refiner(c) is not nlp.get_refiner(d)
+
+
+def test_screened_out_constraints_hold_for_every_waypoint():
+    """screen() may only drop constraints that no waypoint of the box can violate."""
+    rng = np.random.default_rng(0)
+    checked = 0
+    for prob in _problems(60, seed=21):
+        a = nlp.screen(prob)
+        r = nlp.get_refiner(prob)
+        lo, hi = r.box(prob)
+        W = rng.uniform(lo, hi, size=(400, 2))
+        P = prob.rollout(W)  # (H, n, 2)
+        margin = prob.config.barrier_margin
+        traj = prob.others_trajectory  # (H, m, 2)
+        for k in sorted(set(range(traj.shape[1])) - set(a.agents.tolist())):
+            dist = np.linalg.norm(P - traj[:, None, k, :], axis=2)
+            assert dist.min() > margin
+        if not a.workspace:
+            assert prob.scene.in_workspace(P.reshape(-1, 2)).all()
+        kept_roll = {tuple(c) for c in np.round(a.rollout_cells[:, :2], 9).tolist()}
+        kept_wp = {tuple(c) for c in np.round(a.waypoint_cells[:, :2], 9).tolist()}
+        for row, col in prob.scene.obstacles:
+            low, high = prob.scene.cell_bounds(row, col)
+            key = tuple(np.round(0.5 * (low + high), 9).tolist())
+            if key not in kept_roll:
+                inside = np.all((P > low) & (P < high), axis=-1)
+                assert not inside.any()
+            if key not in kept_wp:  # waypoints of the disc ||w - p|| <= r_max
+                disc = W[np.linalg.norm(W - prob.state[:2], axis=1) <= prob.config.r_max]
+                assert not np.all((disc > low) & (disc < high), axis=-1).any()
+        checked += 1
+    assert checked == 60
+
+
+def test_screen_is_tight_enough_to_matter_and_never_drops_a_reachable_constraint():
+    """Robot driving straight at an agent / an obstacle edge from distances swept across the
+    screening threshold: whatever is screened out is never met, and something is kept."""
+    cfg = MPCConfig()
+    reach = cfg.horizon * cfg.dt * 0.2
+    ahead = np.array([[cfg.r_max, 0.0]])
+    kept_agents = kept_cells = 0
+    for d in np.linspace(0.0, 2.0 * reach, 41):
+        # an agent at margin + d straight ahead
+        scene = Scene(obstacles=(), goals=((4, 7),), agent=(0.0, 0.0, 0.0), others=())
+        prob = WaypointProblem(scene, (0.0, 0.0, 0.0), others=[[cfg.barrier_margin + d, 0.0]])
+        a = nlp.screen(prob)
+        P = prob.rollout(prob.state[:2] + ahead)
+        if a.agents.size:
+            kept_agents += 1
+        else:
+            assert np.linalg.norm(P[:, 0] - prob.others[0], axis=1).min() > cfg.barrier_margin
+        # an obstacle cell whose left edge is d ahead
+        cell = (2, 4)
+        low, _ = Scene(obstacles=(cell,), goals=((4, 7),), agent=(0.0, 0.0, 0.0),
+                       others=()).cell_bounds(*cell)
+        start = (float(low[0] - d - 1e-9), float(low[1] + 0.2), 0.0)
+        scene = Scene(obstacles=(cell,), goals=((4, 7),), agent=start, others=())
+        prob = WaypointProblem(scene, start, others=np.empty((0, 2)))
+        a = nlp.screen(prob)
+        P = prob.rollout(prob.state[:2] + ahead)
+        if a.rollout_cells.shape[0]:
+            kept_cells += 1
+        else:
+            assert not scene.in_obstacle(P[:, 0]).any()
+    assert 0 < kept_agents < 41 and 0 < kept_cells < 41
+
+
+def test_nlp_objective_is_the_distance_field_in_the_box():
+    rng = np.random.default_rng(1)
+    for prob in _problems(10, seed=4):
+        r = nlp.get_refiner(prob)
+        lo, hi = r.box(prob)
+        for w in rng.uniform(lo, hi, size=(20, 2)):
+            assert r.objective(prob, w) == pytest.approx(float(prob.field(w[None])[0]),
+                                                         abs=1e-12)
 
 
 def test_nlp_constraints_agree_with_numpy_feasibility():
