@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import numbers
 from typing import Any
 
@@ -75,7 +76,7 @@ def check_costs(costs: Any, n: int, *, nan_policy: str = "raise", name: str = "c
             f"{name} must return an array of shape ({n},) for {n} samples, got shape {arr.shape}"
         )
     # a finite sum proves every term finite; only an inf/nan (or overflowing) sum needs a scan
-    if np.isfinite(np.add.reduce(arr)):
+    if math.isfinite(np.add.reduce(arr)):
         return arr
     bad = ~np.isfinite(arr)
     if bad.any():

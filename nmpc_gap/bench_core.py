@@ -4,6 +4,13 @@ A trial is: draw N_p = 300 uniform samples, evaluate, take the best (Theorem 1),
 best-10 % subset, draw N_v = 300 more, evaluate, bound the gap (Theorem 2). The floor is the two
 cost evaluations themselves, so the figure of merit is the ratio of a trial's time to the time of
 its own N_p + N_v cost evaluations (target <= 1.5x single-call, <= 1.2x batched).
+
+*Its own* evaluations run on samples just drawn, so the floor is measured that way: the median
+time of "draw N_p and N_v samples and evaluate both" minus the median time of "draw them", in
+interleaved blocks. (Evaluating one fixed array over and over is not the same work: on this
+machine numpy's vectorised ``cos`` runs about 30 % faster on 300 points it has just seen, and a
+fixed 30 000-point batch stays in cache where fresh ones do not; those figures are reported too,
+as ``*_fixed_evals_ms``, and would understate or overstate the floor.)
 """
 
 from __future__ import annotations
@@ -20,6 +27,52 @@ from .percentile import percentile_minimize, percentile_minimize_batch
 PAPER_MS_PER_TRIAL = 5.18
 
 
+def _interleaved(fns: dict[str, Any], repeats: int, blocks: int = 10,
+                 warmup: int = 5) -> dict[str, float]:
+    """Median seconds per call of each function, timed in alternating blocks."""
+    times: dict[str, list[np.ndarray]] = {k: [] for k in fns}
+    for _ in range(blocks):
+        for k, fn in fns.items():
+            times[k].append(time_call(fn, repeats=max(1, repeats // blocks), warmup=warmup))
+    return {k: float(np.median(np.concatenate(v))) for k, v in times.items()}
+
+
+def _mode(cost: Any, space: Any, n_p: int, n_v: int, trials: int, repeats: int,
+          g: np.random.Generator, warmup: int) -> dict[str, float]:
+    """Trial, floor and fixed-array figures (seconds per trial) for ``trials`` per call."""
+    x1 = space.sample(n_p * trials, g)
+    x2 = space.sample(n_v * trials, g)
+
+    def draw_and_evaluate() -> None:
+        cost(space.sample(n_p * trials, g))
+        cost(space.sample(n_v * trials, g))
+
+    def draw() -> None:
+        space.sample(n_p * trials, g)
+        space.sample(n_v * trials, g)
+
+    def fixed() -> None:
+        cost(x1)
+        cost(x2)
+
+    if trials == 1:
+        def trial() -> None:
+            r = percentile_minimize(cost, space, n_p, rng=g)
+            bound_gap(cost, space, r, n_v, rng=g)
+    else:
+        def trial() -> None:
+            b = percentile_minimize_batch(cost, space, n_p, trials, rng=g)
+            bound_gap_batch(cost, space, b, n_v, rng=g)
+
+    t = _interleaved({"trial": trial, "draw_and_evaluate": draw_and_evaluate, "draw": draw,
+                      "fixed": fixed}, repeats, warmup=warmup)
+    return {
+        "trial": t["trial"] / trials,
+        "evals": (t["draw_and_evaluate"] - t["draw"]) / trials,
+        "fixed": t["fixed"] / trials,
+    }
+
+
 def run(
     *,
     quick: bool = False,
@@ -30,8 +83,8 @@ def run(
 ) -> dict[str, Any]:
     """Measure single-call and batched trials against their cost-evaluation floor.
 
-    The two are timed in alternating blocks so machine noise hits both alike; ``quick`` takes
-    a tenth of the repeats (smoke test).
+    The trial and the floor's parts are timed in alternating blocks so machine noise hits them
+    alike; ``quick`` takes a tenth of the repeats (smoke test).
     """
     if quick:
         repeats, batch_repeats = repeats // 10, batch_repeats // 10
@@ -39,57 +92,25 @@ def run(
     cost, space = f.cost, f.space
     n_p = n_v = 300
     g = np.random.default_rng(seed)
-    x1 = space.sample(n_p, g)
-    x2 = space.sample(n_v, g)
-
-    def evals() -> None:
-        cost(x1)
-        cost(x2)
-
-    def trial() -> None:
-        r = percentile_minimize(cost, space, n_p, rng=g)
-        bound_gap(cost, space, r, n_v, rng=g)
-
-    # interleave the two measurements so machine noise hits both alike
-    ev, tr = [], []
-    for _ in range(10):
-        ev.append(time_call(evals, repeats=repeats // 10))
-        tr.append(time_call(trial, repeats=repeats // 10))
-    t_eval = float(np.median(np.concatenate(ev)))
-    t_trial = float(np.median(np.concatenate(tr)))
-
-    xb1 = space.sample(n_p * batch_trials, g)
-    xb2 = space.sample(n_v * batch_trials, g)
-
-    def batch_evals() -> None:
-        cost(xb1)
-        cost(xb2)
-
-    def batch_trial() -> None:
-        b = percentile_minimize_batch(cost, space, n_p, batch_trials, rng=g)
-        bound_gap_batch(cost, space, b, n_v, rng=g)
-
-    bev, btr = [], []
-    for _ in range(10):
-        bev.append(time_call(batch_evals, repeats=batch_repeats // 10, warmup=1))
-        btr.append(time_call(batch_trial, repeats=batch_repeats // 10, warmup=1))
-    tb_eval = float(np.median(np.concatenate(bev))) / batch_trials
-    tb_trial = float(np.median(np.concatenate(btr))) / batch_trials
+    single = _mode(cost, space, n_p, n_v, 1, repeats, g, warmup=5)
+    batched = _mode(cost, space, n_p, n_v, batch_trials, batch_repeats, g, warmup=1)
     return {
         "function": f.name,
         "n_p": n_p,
         "n_v": n_v,
         "subset": "best 10 %",
-        "single_trial_ms": t_trial * 1e3,
-        "single_evals_ms": t_eval * 1e3,
-        "single_ratio": t_trial / t_eval,
-        "batched_trial_ms": tb_trial * 1e3,
-        "batched_evals_ms": tb_eval * 1e3,
-        "batched_ratio": tb_trial / tb_eval,
+        "single_trial_ms": single["trial"] * 1e3,
+        "single_evals_ms": single["evals"] * 1e3,
+        "single_ratio": single["trial"] / single["evals"],
+        "single_fixed_evals_ms": single["fixed"] * 1e3,
+        "batched_trial_ms": batched["trial"] * 1e3,
+        "batched_evals_ms": batched["evals"] * 1e3,
+        "batched_ratio": batched["trial"] / batched["evals"],
+        "batched_fixed_evals_ms": batched["fixed"] * 1e3,
         "batch_trials": batch_trials,
         "paper_ms": PAPER_MS_PER_TRIAL,
-        "speedup_single_vs_paper": PAPER_MS_PER_TRIAL / (t_trial * 1e3),
-        "speedup_batched_vs_paper": PAPER_MS_PER_TRIAL / (tb_trial * 1e3),
+        "speedup_single_vs_paper": PAPER_MS_PER_TRIAL / (single["trial"] * 1e3),
+        "speedup_batched_vs_paper": PAPER_MS_PER_TRIAL / (batched["trial"] * 1e3),
         "machine": machine_info(),
     }
 
@@ -115,6 +136,13 @@ def report(res: dict[str, Any]) -> str:
         ],
     ]
     m = res["machine"]
+    rep = (
+        "\n\nThe floor is the trial's own two evaluations, on samples just drawn (time of "
+        "drawing and evaluating minus time of drawing). The same evaluations on one fixed pair "
+        f"of arrays take {res['single_fixed_evals_ms'] * 1e3:.1f} us single and "
+        f"{res['batched_fixed_evals_ms'] * 1e3:.1f} us per trial batched."
+        if "single_fixed_evals_ms" in res else ""
+    )
     return (
         "One trial of the benchmark-table procedure, 2-D Rastrigin, N_p = N_v = 300, best-10 % "
         "subset (medians).\n\n"
@@ -129,6 +157,7 @@ def report(res: dict[str, Any]) -> str:
             ],
             rows,
         )
+        + rep
         + f"\n\nMachine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, "
         f"numpy {m['numpy']}.\n"
     )

@@ -18,7 +18,14 @@ from typing import Any, ClassVar
 import numpy as np
 
 from . import sample_size
-from ._validation import as_generator, check_costs, check_positive_int, check_probability
+from ._records import field_defaults, trusted
+from ._validation import (
+    NAN_POLICIES,
+    as_generator,
+    check_costs,
+    check_positive_int,
+    check_probability,
+)
 from .certificates import SerializableCertificate
 from .percentile import CostFunction, PercentileBatch, PercentileResult
 from .spaces import Space
@@ -87,34 +94,87 @@ def variance(values: np.ndarray, sorted_subset: np.ndarray) -> np.ndarray:
     return np.minimum(above, below, out=above)
 
 
-def _variance_rows(values: np.ndarray, sorted_subset: np.ndarray) -> np.ndarray:
-    """Row-wise :func:`variance` for ``values`` (T, N_v) against ``sorted_subset`` (T, k).
+def _subset_unsorted(
+    costs: np.ndarray, subset: float, subset_rule: str, g: np.random.Generator
+) -> np.ndarray:
+    """:func:`subset_costs` without the final sort (validated arguments; hot path)."""
+    n_p = costs.shape[-1]
+    if subset_rule == "all":
+        return costs
+    k = _subset_size(subset, n_p)
+    if subset_rule == "best":
+        return np.partition(costs, k - 1, axis=-1)[..., :k] if k < n_p else costs
+    if costs.ndim == 1:
+        return costs[g.choice(n_p, size=k, replace=False)]
+    keys = g.random(costs.shape)
+    idx = np.argpartition(keys, k - 1, axis=-1)[..., :k]
+    return np.take_along_axis(costs, idx, axis=-1)
 
-    A value outside ``[min D, max D]`` of its row is nearest to an end of ``D``, which needs no
-    search; only the values inside (about ``subset`` of them for the "best" rule) are located
-    with one ``searchsorted`` over all rows, the rows shifted into disjoint, sorted blocks. The
-    neighbours around each insertion point are re-checked on the unshifted costs, so the shift's
-    rounding (relative 1e-16 of the shifted magnitude) cannot pick a wrong neighbour by more
-    than that rounding.
+
+def _checked_extremes(raw: Any, n: int, nan_policy: str) -> tuple[np.ndarray, float, float]:
+    """:func:`check_costs` plus the minimum and maximum, which the bound needs anyway.
+
+    NaN propagates through ``minimum``/``maximum`` and an infinity is an extreme, so two finite
+    extremes prove every cost finite; only otherwise does :func:`check_costs` scan (raise or
+    replace by the worst cost).
     """
-    t, k = sorted_subset.shape
-    dmin = sorted_subset[:, :1]
-    dmax = sorted_subset[:, -1:]
-    out = np.maximum(values - dmax, dmin - values)  # exact outside, negative strictly inside
-    rows, cols = np.nonzero(out < 0)
-    if rows.size:
-        width = float((dmax - dmin).max()) + 1.0
-        base = np.arange(t) * width
-        keys = (sorted_subset - dmin + base[:, None]).ravel()
-        v = values[rows, cols]
-        pos = np.searchsorted(keys, v - dmin[rows, 0] + base[rows])
-        first = rows * k
-        flat = sorted_subset.ravel()
-        best = np.full(v.shape, np.inf)
-        for off in (-2, -1, 0, 1):
-            j = np.clip(pos + off, first, first + k - 1)
-            np.minimum(best, np.abs(v - flat[j]), out=best)
-        out[rows, cols] = best
+    arr = np.asarray(raw, dtype=float)
+    if arr.shape == (n,):
+        lo = float(_MIN(arr))
+        hi = float(_MAX(arr))
+        if math.isfinite(lo) and math.isfinite(hi):
+            return arr, lo, hi
+    arr = check_costs(arr, n, nan_policy=nan_policy)
+    return arr, float(_MIN(arr)), float(_MAX(arr))
+
+
+_MIN = np.minimum.reduce  # the ufunc reductions: ~3x less call overhead than np.min / np.max
+_MAX = np.maximum.reduce
+
+
+def _bound(values: np.ndarray, v_min: float, v_max: float, d: np.ndarray) -> float:
+    """``max_i V(s_i)`` (eq. variance) for one trial, ``d`` the subset costs in any order.
+
+    Exact without the search in the usual case: a value above ``max D`` has
+    ``V = v - max D`` and one below ``min D`` has ``V = min D - v`` (the same floating-point
+    operations as :func:`variance`), so the largest of those is ``outer = max(v_max - max D,
+    min D - v_min)``; a value inside ``[min D, max D]`` has ``V`` at most half the width of ``D``
+    (plus one rounding, relative 1e-16). If ``outer >= max D - min D`` the bound is therefore
+    ``outer``; otherwise the full :func:`variance` decides.
+    """
+    d_min = float(_MIN(d))
+    d_max = float(_MAX(d))
+    outer = max(v_max - d_max, d_min - v_min)
+    if outer >= d_max - d_min:
+        return outer
+    return float(_MAX(variance(values, np.sort(d))))
+
+
+def _variance_rows(values: np.ndarray, subset: np.ndarray) -> np.ndarray:
+    """Row-wise :func:`variance` for ``values`` (T, N_v) against ``subset`` (T, k), exactly.
+
+    Each row's subset costs and values are sorted together (stable, a subset cost ahead of an
+    equal value); the nearest subset cost below and above every value are then running maxima
+    / minima of subset positions, so ``V = min(v - below, above - v)`` uses exactly the
+    operations of :func:`variance`, with no ``N_v x k`` matrix and no row shifting.
+    ``subset`` need not be sorted.
+    """
+    t, k = subset.shape
+    n = values.shape[1]
+    cat = np.concatenate([subset, values], axis=1)
+    order = np.argsort(cat, axis=1, kind="stable")
+    srt = np.take_along_axis(cat, order, axis=1)
+    is_d = order < k
+    pos = np.broadcast_to(np.arange(k + n), (t, k + n))
+    left = np.maximum.accumulate(np.where(is_d, pos, -1), axis=1)
+    right = np.minimum.accumulate(np.where(is_d, pos, k + n)[:, ::-1], axis=1)[:, ::-1]
+    pad = np.concatenate([np.full((t, 1), -np.inf), srt, np.full((t, 1), np.inf)], axis=1)
+    below = srt - np.take_along_axis(pad, left + 1, axis=1)
+    above = np.take_along_axis(pad, right + 1, axis=1) - srt
+    v = np.minimum(above, below)
+    is_v = ~is_d
+    out = np.empty((t, n))
+    np.put_along_axis(out, order[is_v].reshape(t, n) - k, v[is_v].reshape(t, n), axis=1)
     return out
 
 
@@ -139,8 +199,13 @@ class GapCertificate(SerializableCertificate):
         ``J(s*_{N_p})``; ``solution_cost - bound`` is then a probabilistic lower bound on ``J*``.
     n_percentile_samples : int
         ``N_p`` of the percentile run that produced ``I_1``.
-    samples, variances : ndarray or None
-        ``I_2``: the verification decisions and their variances (not stored in JSON by default).
+    samples, values : ndarray or None
+        ``I_2``: the verification decisions and their costs (not stored in JSON).
+    subset_values : ndarray or None
+        The costs of ``D``, in no particular order (not stored in JSON).
+    variances : ndarray or None
+        Eq. (variance) of every verification sample (property, computed on first access from
+        ``values`` and ``subset_values``; ``bound`` is their maximum).
     p_hat, p_lower : float or None
         Only with ``bound_gap(..., reference_value=J*)``: held-out estimate of ``p`` (eq.
         min_prob) and its one-sided Clopper-Pearson lower bound at ``p_confidence`` (see
@@ -161,7 +226,8 @@ class GapCertificate(SerializableCertificate):
     solution_cost: float
     n_percentile_samples: int
     samples: np.ndarray | None = None
-    variances: np.ndarray | None = None
+    values: np.ndarray | None = None
+    subset_values: np.ndarray | None = None
     p_hat: float | None = None
     p_lower: float | None = None
     p_confidence: float | None = None
@@ -187,6 +253,13 @@ class GapCertificate(SerializableCertificate):
         "fairness_samples": "int?",
     }
 
+    @functools.cached_property
+    def variances(self) -> np.ndarray | None:
+        """Eq. (variance) of every verification sample (None without ``values``)."""
+        if self.values is None or self.subset_values is None:
+            return None
+        return variance(self.values, np.sort(self.subset_values))
+
     @property
     def fairness_supported(self) -> bool | None:
         """``epsilon < p_lower`` if a fairness estimate was made, else None."""
@@ -208,9 +281,10 @@ class GapCertificate(SerializableCertificate):
 class GapBatch:
     """Row-wise :func:`bound_gap` results for a :class:`PercentileBatch`.
 
-    ``subsets`` (T, |D|) holds each trial's sorted subset costs ``D`` and ``values`` (T, N_v)
-    the verification costs, so diagnostics (e.g. a fairness estimate of ``p`` for the same
-    ``D``) need not rebuild them. ``variances`` (T, N_v) is computed on first access.
+    ``subset_values`` (T, |D|) holds each trial's subset costs ``D`` (in no particular order;
+    ``subsets`` is them sorted, on first access) and ``values`` (T, N_v) the verification costs,
+    so diagnostics (e.g. a fairness estimate of ``p`` for the same ``D``) need not rebuild them.
+    ``variances`` (T, N_v) is computed on first access.
     """
 
     bounds: np.ndarray
@@ -219,11 +293,16 @@ class GapBatch:
     n_samples: int
     subset_size: int
     subset_rule: str
-    subsets: np.ndarray
+    subset_values: np.ndarray
     values: np.ndarray
 
     def __len__(self) -> int:
         return int(self.bounds.shape[0])
+
+    @functools.cached_property
+    def subsets(self) -> np.ndarray:
+        """Each trial's subset costs ``D``, sorted ascending, ``(T, |D|)``."""
+        return np.sort(self.subset_values, axis=-1)
 
     @functools.cached_property
     def variances(self) -> np.ndarray:
@@ -231,31 +310,45 @@ class GapBatch:
         return _variance_rows(self.values, self.subsets)
 
 
-def _row_bounds(values: np.ndarray, sorted_subset: np.ndarray) -> np.ndarray:
+_ROUNDING = 1e-15
+"""Relative slack for the half-gap test of :func:`_row_bounds` (a few units of rounding)."""
+
+
+def _row_bounds(values: np.ndarray, subset_values: np.ndarray) -> np.ndarray:
     """``max_i V(s_i)`` per row without computing every ``V`` where that is provably exact.
 
-    A value above ``max D`` has ``V = v - max D`` and one below ``min D`` has ``V = min D - v``,
-    so the largest of those is ``max(v_max - max D, min D - v_min)``; a value inside
-    ``[min D, max D]`` has ``V`` at most half the widest gap between consecutive elements of
-    ``D``. Rows where the outer maximum reaches that half-gap are therefore exact from two
-    reductions; the other rows get the full :func:`_variance_rows`.
+    As in :func:`_bound`: with ``outer = max(v_max - max D, min D - v_min)`` per row (the
+    largest ``V`` of the values outside ``[min D, max D]``, with the same floating-point
+    operations as :func:`variance`), a value inside has ``V`` at most half the widest gap
+    between consecutive elements of ``D``. Rows with ``outer >= max D - min D`` are exact from
+    four reductions; of the others, rows whose ``outer`` reaches the widest half-gap (with
+    :data:`_ROUNDING` of slack) need the sorted ``D`` only; the rest get the full
+    :func:`_variance_rows`. ``subset_values`` may be in any order.
     """
-    dmin = sorted_subset[:, 0]
-    dmax = sorted_subset[:, -1]
-    outer = np.maximum(values.max(axis=1) - dmax, dmin - values.min(axis=1))
-    if sorted_subset.shape[1] > 1:
-        half_gap = 0.5 * np.diff(sorted_subset, axis=1).max(axis=1)
-    else:
-        half_gap = np.zeros_like(dmin)
-    rest = np.flatnonzero(~(outer >= half_gap))
+    d_min = _MIN(subset_values, axis=1)
+    d_max = _MAX(subset_values, axis=1)
+    outer = np.maximum(_MAX(values, axis=1) - d_max, d_min - _MIN(values, axis=1))
+    rest = np.flatnonzero(~(outer >= d_max - d_min))
     if rest.size:
-        outer[rest] = _variance_rows(values[rest], sorted_subset[rest]).max(axis=1)
+        d = np.sort(subset_values[rest], axis=1)
+        o = outer[rest]
+        if d.shape[1] > 1:
+            half_gap = 0.5 * np.diff(d, axis=1).max(axis=1)
+        else:
+            half_gap = np.zeros_like(o)
+        full = np.flatnonzero(~(o >= half_gap * (1.0 + _ROUNDING)))
+        if full.size:
+            o[full] = _variance_rows(values[rest[full]], d[full]).max(axis=1)
+        outer[rest] = o
     return outer
 
 
-def _check_common(subset: float, subset_rule: str, epsilon: float, n_samples: int) -> tuple:
+def _check_common(subset: float, subset_rule: str, epsilon: float, n_samples: int,
+                  nan_policy: str) -> tuple:
     if subset_rule not in SUBSET_RULES:
         raise ValueError(f"subset_rule must be one of {SUBSET_RULES}, got {subset_rule!r}")
+    if nan_policy not in NAN_POLICIES:
+        raise ValueError(f"nan_policy must be one of {NAN_POLICIES}, got {nan_policy!r}")
     return (
         check_probability("subset", subset),
         check_probability("epsilon", epsilon),
@@ -318,7 +411,8 @@ def bound_gap(
     GapCertificate
         ``bound`` with ``confidence = 1 - (1 - epsilon)**N_v``.
     """
-    subset, epsilon, n_v = _check_common(subset, subset_rule, epsilon, n_samples)
+    subset, epsilon, n_v = _check_common(subset, subset_rule, epsilon, n_samples,
+                                         nan_policy)
     if not isinstance(result, PercentileResult):
         raise TypeError(f"result must be a PercentileResult, got {type(result).__name__}")
     if reference_value is not None:
@@ -341,16 +435,16 @@ def bound_gap(
             f"(the optimum J*), got reference_value={reference_value!r}"
         )
     g = as_generator(rng)
-    d = subset_costs(result.costs, subset, subset_rule, g)
+    d = _subset_unsorted(result.costs, subset, subset_rule, g)
     samples = space.sample(n_v, g)
-    values = check_costs(cost(samples), n_v, nan_policy=nan_policy)
-    v = variance(values, d)
+    values, v_min, v_max = _checked_extremes(cost(samples), n_v, nan_policy)
+    bound = _bound(values, v_min, v_max, d)
     extra: dict[str, Any] = {}
     if reference_value is not None:
         est = fairness._estimate_from_subset(
             cost,
             space,
-            d,
+            np.sort(d),
             true_gap,
             float(reference_value),
             n_f,
@@ -367,10 +461,12 @@ def bound_gap(
             "fairness_samples": n_f,
         }
         est.check(epsilon, stacklevel=3)
-    return GapCertificate(
-        bound=float(v.max()),
+    return trusted(
+        GapCertificate,
+        _GAP_DEFAULTS,
+        bound=bound,
         epsilon=epsilon,
-        confidence=sample_size.confidence(n_v, epsilon),
+        confidence=sample_size._confidence_rank1(n_v, epsilon),
         n_samples=n_v,
         subset_size=int(d.shape[0]),
         subset_rule=subset_rule,
@@ -378,7 +474,8 @@ def bound_gap(
         solution_cost=result.cost,
         n_percentile_samples=result.n_samples,
         samples=samples,
-        variances=v,
+        values=values,
+        subset_values=d,
         **extra,
     )
 
@@ -396,19 +493,23 @@ def bound_gap_batch(
     nan_policy: str = "raise",
 ) -> GapBatch:
     """:func:`bound_gap` for every trial of a :class:`PercentileBatch`, with one cost call."""
-    subset, epsilon, n_v = _check_common(subset, subset_rule, epsilon, n_samples)
+    subset, epsilon, n_v = _check_common(subset, subset_rule, epsilon, n_samples,
+                                         nan_policy)
     g = as_generator(rng)
     t = batch.n_trials
-    d = subset_costs(batch.costs, subset, subset_rule, g)
+    d = _subset_unsorted(batch.costs, subset, subset_rule, g)
     flat = space.sample(n_v * t, g)
     values = check_costs(cost(flat), n_v * t, nan_policy=nan_policy).reshape(t, n_v)
     return GapBatch(
         bounds=_row_bounds(values, d),
         epsilon=epsilon,
-        confidence=sample_size.confidence(n_v, epsilon),
+        confidence=sample_size._confidence_rank1(n_v, epsilon),
         n_samples=n_v,
         subset_size=int(d.shape[1]),
         subset_rule=subset_rule,
-        subsets=d,
+        subset_values=d,
         values=values,
     )
+
+
+_GAP_DEFAULTS = field_defaults(GapCertificate)

@@ -14,8 +14,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import sample_size
+from ._records import trusted
 from ._validation import as_generator, check_costs, check_positive_int
 from .spaces import Space
+
+_NO_DEFAULTS: dict = {}
 
 __all__ = [
     "CostFunction",
@@ -161,10 +164,9 @@ def percentile_minimize(
     n = check_positive_int("n_samples", n_samples)
     samples = space.sample(n, as_generator(rng))
     costs = check_costs(cost(samples), n, nan_policy=nan_policy)
-    i = _select(costs, samples, tie_break)
-    return PercentileResult(
-        x=samples[i], cost=float(costs[i]), index=i, samples=samples, costs=costs, n_samples=n
-    )
+    i = int(costs.argmin()) if tie_break is None else _select(costs, samples, tie_break)
+    return trusted(PercentileResult, _NO_DEFAULTS, x=samples[i], cost=float(costs[i]), index=i,
+                   samples=samples, costs=costs, n_samples=n)
 
 
 def percentile_minimize_batch(

@@ -16,6 +16,14 @@ from ._validation import check_positive_int, check_probability
 __all__ = ["confidence", "samples_needed", "epsilon_for"]
 
 
+def _confidence_rank1(n: int, epsilon: float) -> float:
+    """``1 - (1 - epsilon)**n`` for validated ``n >= 1``, ``epsilon`` in (0, 1] (hot path)."""
+    if epsilon == 1.0:
+        return 1.0
+    # -expm1(n*log1p(-eps)) is 1-(1-eps)^n without cancellation for tiny epsilon
+    return float(-math.expm1(n * math.log1p(-epsilon)))
+
+
 def confidence(n: int, epsilon: float, *, rank: int = 1) -> float:
     """Confidence ``1 - (1 - epsilon)**n`` of Theorem 1 (``rank=1``), or ``P[Bin(n, eps) >= rank]``.
 
@@ -35,10 +43,7 @@ def confidence(n: int, epsilon: float, *, rank: int = 1) -> float:
     if rank > n:
         raise ValueError(f"rank must be <= n, got rank={rank} with n={n}")
     if rank == 1:
-        # -expm1(n*log1p(-eps)) is 1-(1-eps)^n without cancellation for tiny epsilon
-        if epsilon == 1.0:
-            return 1.0
-        return float(-math.expm1(n * math.log1p(-epsilon)))
+        return _confidence_rank1(n, epsilon)
     from scipy import stats
 
     return float(stats.binom.sf(rank - 1, n, epsilon))

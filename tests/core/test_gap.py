@@ -23,7 +23,7 @@ def test_variance_matches_brute_force():
     D = np.sort(g.normal(size=(40, 9)), axis=1) * g.uniform(0.1, 100, size=(40, 1))
     V = g.normal(scale=50, size=(40, 300))
     brute = np.abs(V[:, :, None] - D[:, None, :]).min(axis=2)
-    np.testing.assert_allclose(_variance_rows(V, D), brute, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(_variance_rows(V, D), brute)
 
 
 @pytest.mark.parametrize("rule", ["best", "random", "all"])
@@ -90,3 +90,98 @@ def test_bound_gap_errors():
         bound_gap(f, f.space, res.x, 50)
     with pytest.raises(ValueError, match="n_samples must be >= 1, got 0"):
         bound_gap(f, f.space, res, 0)
+    with pytest.raises(ValueError, match="nan_policy must be one of"):
+        bound_gap(f, f.space, res, 50, nan_policy="ignore")  # refused before any evaluation
+
+
+def test_bound_gap_refuses_non_finite_verification_costs():
+    f = get_benchmark("beale")
+    res = percentile_minimize(f, f.space, 50, rng=0)
+
+    def holes(X):
+        out = f(X)
+        out[::10] = np.nan
+        out[3] = np.inf
+        return out
+
+    with pytest.raises(ValueError, match=r"6 non-finite value\(s\)"):
+        bound_gap(holes, f.space, res, 50, rng=1)
+    cert = bound_gap(holes, f.space, res, 50, rng=1, nan_policy="worst")
+    assert np.isfinite(cert.values).all() and cert.bound == cert.variances.max()
+    with pytest.raises(ValueError, match=r"shape \(50,\)"):
+        bound_gap(lambda X: f(X)[:-1], f.space, res, 50, rng=1)
+
+
+def _full_max(values, d):
+    return np.abs(values[:, None] - np.asarray(d)[None, :]).min(axis=1).max()
+
+
+def _adversarial_cases(seed=0):
+    """Subsets and values where the shortcut holds, fails, ties and sits on its boundary."""
+    g = np.random.default_rng(seed)
+    for _ in range(300):
+        k = int(g.integers(1, 12))
+        scale = 10.0 ** g.integers(-8, 9)
+        d = g.normal(size=k) * scale + g.normal() * scale * 1e3 * g.integers(0, 2)
+        kind = g.integers(0, 4)
+        if kind == 0:  # values mostly above D (the "best" rule)
+            v = d.max() + np.abs(g.normal(size=40)) * scale * g.uniform(0, 3)
+        elif kind == 1:  # values inside D's range only
+            v = g.uniform(d.min(), d.max(), size=40)
+        elif kind == 2:  # ties with D
+            v = g.choice(d, size=40)
+        else:  # outer exactly the width of D
+            v = np.concatenate([g.uniform(d.min(), d.max(), 39), [2 * d.max() - d.min()]])
+        yield d, v
+
+
+def test_shortcut_bound_equals_the_full_variance_maximum():
+    from nmpc_gap.gap import _bound
+
+    for d, v in _adversarial_cases():
+        exact = _full_max(v, d)
+        assert _bound(v, float(v.min()), float(v.max()), g_shuffle(d)) == exact
+
+
+def g_shuffle(d):
+    return np.random.default_rng(len(d)).permutation(d)
+
+
+def test_row_bounds_equal_the_full_variance_maximum():
+    from nmpc_gap.gap import _row_bounds
+
+    cases = list(_adversarial_cases(1))
+    for k in range(1, 12):  # rows of one subset size stacked, every branch in one call
+        rows = [(d, v) for d, v in cases if d.size == k]
+        if not rows:
+            continue
+        D = np.stack([g_shuffle(d) for d, _ in rows])
+        V = np.stack([v for _, v in rows])
+        exact = np.array([_full_max(v, d) for d, v in rows])
+        np.testing.assert_array_equal(_row_bounds(V, D), exact)
+
+
+@pytest.mark.parametrize("rule", ["best", "random", "all"])
+def test_single_bound_is_the_max_variance_for_every_rule(rule):
+    f = get_benchmark("ackley")
+    for seed in range(20):
+        res = percentile_minimize(f, f.space, 60, rng=seed)
+        cert = bound_gap(f, f.space, res, 80, subset_rule=rule, rng=seed + 100)
+        d = subset_costs(res.costs, 0.1, rule, np.random.default_rng(seed + 100))
+        assert cert.bound == _full_max(cert.values, d)
+        assert cert.bound == cert.variances.max()
+        np.testing.assert_array_equal(np.sort(cert.subset_values), d)
+
+
+def test_certificates_built_on_the_hot_path_are_complete():
+    import dataclasses
+
+    f = get_benchmark("himmelblau")
+    res = percentile_minimize(f, f.space, 100, rng=1)
+    assert dataclasses.asdict(res).keys() == {fl.name for fl in dataclasses.fields(res)}
+    cert = bound_gap(f, f.space, res, 100, rng=2)
+    fields = {fl.name: getattr(cert, fl.name) for fl in dataclasses.fields(cert)}
+    again = GapCertificate(**fields)
+    assert again.to_dict() == cert.to_dict()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cert.bound = 0.0
