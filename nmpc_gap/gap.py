@@ -132,7 +132,26 @@ _MIN = np.minimum.reduce  # the ufunc reductions: ~3x less call overhead than np
 _MAX = np.maximum.reduce
 
 
-def _bound(values: np.ndarray, v_min: float, v_max: float, d: np.ndarray) -> float:
+def _subset_extremes(
+    costs: np.ndarray, subset: float, subset_rule: str, g: np.random.Generator
+) -> tuple[np.ndarray, float, float]:
+    """One trial's ``D`` (unsorted) with ``min D`` and ``max D``.
+
+    For the "best" rule one partition places both: the smallest cost first and the
+    ``k``-th smallest (the largest of ``D``) last.
+    """
+    n_p = costs.shape[0]
+    if subset_rule == "best":
+        k = _subset_size(subset, n_p)
+        if 1 < k < n_p:
+            d = np.partition(costs, (0, k - 1))[:k]
+            return d, float(d[0]), float(d[-1])
+    d = _subset_unsorted(costs, subset, subset_rule, g)
+    return d, float(_MIN(d)), float(_MAX(d))
+
+
+def _bound(values: np.ndarray, v_min: float, v_max: float, d: np.ndarray, d_min: float,
+           d_max: float) -> float:
     """``max_i V(s_i)`` (eq. variance) for one trial, ``d`` the subset costs in any order.
 
     Exact without the search in the usual case: a value above ``max D`` has
@@ -142,8 +161,6 @@ def _bound(values: np.ndarray, v_min: float, v_max: float, d: np.ndarray) -> flo
     (plus one rounding, relative 1e-16). If ``outer >= max D - min D`` the bound is therefore
     ``outer``; otherwise the full :func:`variance` decides.
     """
-    d_min = float(_MIN(d))
-    d_max = float(_MAX(d))
     outer = max(v_max - d_max, d_min - v_min)
     if outer >= d_max - d_min:
         return outer
@@ -435,10 +452,10 @@ def bound_gap(
             f"(the optimum J*), got reference_value={reference_value!r}"
         )
     g = as_generator(rng)
-    d = _subset_unsorted(result.costs, subset, subset_rule, g)
+    d, d_min, d_max = _subset_extremes(result.costs, subset, subset_rule, g)
     samples = space.sample(n_v, g)
     values, v_min, v_max = _checked_extremes(cost(samples), n_v, nan_policy)
-    bound = _bound(values, v_min, v_max, d)
+    bound = _bound(values, v_min, v_max, d, d_min, d_max)
     extra: dict[str, Any] = {}
     if reference_value is not None:
         est = fairness._estimate_from_subset(

@@ -140,7 +140,8 @@ def test_shortcut_bound_equals_the_full_variance_maximum():
 
     for d, v in _adversarial_cases():
         exact = _full_max(v, d)
-        assert _bound(v, float(v.min()), float(v.max()), g_shuffle(d)) == exact
+        assert _bound(v, float(v.min()), float(v.max()), g_shuffle(d), float(d.min()),
+                      float(d.max())) == exact
 
 
 def g_shuffle(d):
