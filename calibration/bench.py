@@ -5,6 +5,8 @@ Measures, on this machine:
 * ``nmpc-gap calibrate`` on its defaults (R = 459, N_p = 300, epsilon = 0.01, reference with
   2000 samples + rim grid + IPOPT top-5 + local search, 10 % dense check) with 1 and with 2
   worker processes; the speed-up from 1 to 2 workers (targets: <= 30 s on 2 cores, >= 1.7x);
+* the machine's own ceiling for that speed-up: two copies of a fixed CPU-bound job in two
+  processes against one copy in one (2.0 on two free cores; a shared host gives less);
 * validation throughput with 2 workers on ``validation_environments`` fresh environments and
   the extrapolated time of the paper's 50 000 (target <= 15 min on 2 cores).
 
@@ -27,6 +29,39 @@ TARGET_SPEEDUP = 1.7
 
 def _load() -> list[float] | None:
     return list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+
+
+def _burn(_: int = 0) -> float:
+    """A fixed CPU-bound job (Python loop + small numpy calls, like an environment); seconds."""
+    import numpy as np
+
+    t0 = time.perf_counter()
+    x = 0
+    for i in range(3_000_000):
+        x += i * i
+    a = np.random.default_rng(0).random(2000)
+    for _ in range(1500):
+        np.cos(a).sum()
+    return time.perf_counter() - t0
+
+
+def parallel_ceiling(workers: int = 2, repeats: int = 3) -> float:
+    """How much faster ``workers`` processes finish ``workers`` copies of a CPU-bound job than one
+    process finishes one copy, times ``workers``: the speed-up this machine allows right now.
+
+    2.0 on two free cores; less when the cores are shared (a busy neighbour, hyper-threads).
+    """
+    from concurrent.futures import ProcessPoolExecutor
+
+    best = 0.0
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        list(pool.map(_burn, range(workers)))  # start the workers
+        for _ in range(repeats):
+            t1 = _burn()
+            t0 = time.perf_counter()
+            list(pool.map(_burn, range(workers)))
+            best = max(best, workers * t1 / (time.perf_counter() - t0))
+    return best
 
 
 def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
@@ -52,6 +87,7 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
         times[w] = time.perf_counter() - t0
     cert = runs[2].certificate
     same = cert.content() == runs[1].certificate.content()
+    ceiling = parallel_ceiling(2)
     t0 = time.perf_counter()
     val = validate(cert, n_val, workers=2, progress=False)
     t_val = time.perf_counter() - t0
@@ -60,6 +96,7 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
         calibration_seconds_1_worker=times[1],
         calibration_seconds_2_workers=times[2],
         speedup=times[1] / times[2],
+        parallel_ceiling=ceiling,
         identical_certificates=same,
         bound=cert.bound,
         confidence=cert.confidence,
@@ -95,6 +132,9 @@ def report(res: dict[str, Any]) -> str:
          f"<= {TARGET_CALIBRATION_S:.0f} s (R=459)", ""],
         ["speed-up 1 -> 2 workers", f"{res['speedup']:.2f}x", f">= {TARGET_SPEEDUP}x",
          "identical certificates" if res["identical_certificates"] else "CERTIFICATES DIFFER"],
+        ["the machine's own 2-process ceiling (a fixed CPU-bound job)",
+         f"{res['parallel_ceiling']:.2f}x" if "parallel_ceiling" in res else "n/a", "2.00x ideal",
+         "what two busy processes get from the 2 cores right now"],
         [f"validate {res['validation_environments']} environments, 2 workers",
          f"{res['validation_seconds']:.1f} s", "",
          f"{res['validation_rate']:.1f} environments/s"],

@@ -625,8 +625,9 @@ def _n_samples_tuple(n_samples: int | Sequence[int]) -> tuple[int, ...]:
 
 
 def _default_batch_size(n_todo: int, n_workers: int) -> int:
-    # ~8 batches per worker for load balance, 8..256 environments each
-    return int(min(256, max(8, math.ceil(n_todo / max(1, 8 * n_workers)))))
+    # ~16 batches per worker for load balance (the last batch of a worker is the wait of the
+    # other), 8..256 environments each
+    return int(min(256, max(8, math.ceil(n_todo / max(1, 16 * n_workers)))))
 
 
 def execute(
