@@ -43,3 +43,15 @@ def test_version(flag, capsys):
     with pytest.raises(SystemExit):
         main([flag])
     assert "nmpc-gap" in capsys.readouterr().out
+
+
+def test_bench_core_quick_runs_and_reports_its_floor():
+    from nmpc_gap import bench_core
+
+    res = bench_core.run(quick=True, repeats=100, batch_trials=4, batch_repeats=20)
+    for mode in ("single", "batched"):
+        assert res[f"{mode}_trial_ms"] > 0 and res[f"{mode}_fixed_evals_ms"] > 0
+        assert res[f"{mode}_ratio"] == pytest.approx(
+            res[f"{mode}_trial_ms"] / res[f"{mode}_evals_ms"])
+    md = bench_core.report(res)
+    assert "| single call |" in md and "samples just drawn" in md
