@@ -24,7 +24,7 @@ from .extreme_value import (
     minimum_interval,
 )
 from .fairness import FairnessEstimate, FairnessWarning, estimate_p
-from .gap import GapBatch, GapCertificate, bound_gap, bound_gap_batch
+from .gap import GapBatch, GapCertificate, bound_gap, bound_gap_batch, certified_minimize
 from .mean_gap import MeanGapCertificate, mean_gap_bound
 from .mpc import MPCConfig, MPCSolution, PercentileMPC, WaypointProblem
 from .mpc_certificate import CalibrationCertificate, CertificateMismatchError
@@ -56,6 +56,7 @@ __all__ = [
     "GapCertificate",
     "GapBatch",
     "bound_gap",
+    "certified_minimize",
     "bound_gap_batch",
     "RepeatedGapCertificate",
     "CertificateError",

@@ -1,7 +1,10 @@
 """``nmpc-gap bench core``: one trial of the paper's benchmark-table procedure on 2-D Rastrigin.
 
 A trial is: draw N_p = 300 uniform samples, evaluate, take the best (Theorem 1), build the
-best-10 % subset, draw N_v = 300 more, evaluate, bound the gap (Theorem 2). The floor is the two
+best-10 % subset, draw N_v = 300 more, evaluate, bound the gap (Theorem 2). Single-call: one
+:func:`~nmpc_gap.certified_minimize` (one draw of the 600 decisions); the same trial as two
+calls, ``percentile_minimize`` then ``bound_gap``, is timed beside it. Batched: 100 trials per
+``percentile_minimize_batch`` / ``bound_gap_batch`` pair. The floor is the two
 cost evaluations themselves, so the figure of merit is the ratio of a trial's time to the time of
 its own N_p + N_v cost evaluations (target <= 1.5x single-call, <= 1.2x batched).
 
@@ -21,7 +24,7 @@ import numpy as np
 
 from .benchmarking import machine_info, markdown_table, time_call
 from .functions import get_benchmark
-from .gap import bound_gap, bound_gap_batch
+from .gap import bound_gap, bound_gap_batch, certified_minimize
 from .percentile import percentile_minimize, percentile_minimize_batch
 
 PAPER_MS_PER_TRIAL = 5.18
@@ -55,22 +58,32 @@ def _mode(cost: Any, space: Any, n_p: int, n_v: int, trials: int, repeats: int,
         cost(x1)
         cost(x2)
 
+    fns: dict[str, Any] = {}
     if trials == 1:
-        def trial() -> None:
+        def one_call() -> None:
+            certified_minimize(cost, space, n_p, n_v, rng=g)
+
+        def two_calls() -> None:
             r = percentile_minimize(cost, space, n_p, rng=g)
             bound_gap(cost, space, r, n_v, rng=g)
+
+        fns.update(trial=one_call, two_calls=two_calls)
     else:
         def trial() -> None:
             b = percentile_minimize_batch(cost, space, n_p, trials, rng=g)
             bound_gap_batch(cost, space, b, n_v, rng=g)
 
-    t = _interleaved({"trial": trial, "draw_and_evaluate": draw_and_evaluate, "draw": draw,
-                      "fixed": fixed}, repeats, warmup=warmup)
-    return {
+        fns.update(trial=trial)
+    fns.update(draw_and_evaluate=draw_and_evaluate, draw=draw, fixed=fixed)
+    t = _interleaved(fns, repeats, warmup=warmup)
+    out = {
         "trial": t["trial"] / trials,
         "evals": (t["draw_and_evaluate"] - t["draw"]) / trials,
         "fixed": t["fixed"] / trials,
     }
+    if "two_calls" in t:
+        out["two_calls"] = t["two_calls"]
+    return out
 
 
 def run(
@@ -103,6 +116,8 @@ def run(
         "single_evals_ms": single["evals"] * 1e3,
         "single_ratio": single["trial"] / single["evals"],
         "single_fixed_evals_ms": single["fixed"] * 1e3,
+        "two_calls_trial_ms": single["two_calls"] * 1e3,
+        "two_calls_ratio": single["two_calls"] / single["evals"],
         "batched_trial_ms": batched["trial"] * 1e3,
         "batched_evals_ms": batched["evals"] * 1e3,
         "batched_ratio": batched["trial"] / batched["evals"],
@@ -119,13 +134,21 @@ def report(res: dict[str, Any]) -> str:
     """Markdown summary of :func:`run`."""
     rows = [
         [
-            "single call",
+            "single call (`certified_minimize`)",
             f"{res['single_trial_ms'] * 1e3:.1f} us",
             f"{res['single_evals_ms'] * 1e3:.1f} us",
             f"{res['single_ratio']:.2f}x",
             "<= 1.5x",
             f"{res['speedup_single_vs_paper']:.0f}x",
         ],
+        *([[
+            "two calls (`percentile_minimize` + `bound_gap`)",
+            f"{res['two_calls_trial_ms'] * 1e3:.1f} us",
+            f"{res['single_evals_ms'] * 1e3:.1f} us",
+            f"{res['two_calls_ratio']:.2f}x",
+            "",
+            f"{res['paper_ms'] / res['two_calls_trial_ms']:.0f}x",
+        ]] if "two_calls_trial_ms" in res else []),
         [
             f"batched ({res['batch_trials']} trials/call)",
             f"{res['batched_trial_ms'] * 1e3:.1f} us",

@@ -27,7 +27,7 @@ from ._validation import (
     check_probability,
 )
 from .certificates import SerializableCertificate
-from .percentile import CostFunction, PercentileBatch, PercentileResult
+from .percentile import _NO_DEFAULTS, CostFunction, PercentileBatch, PercentileResult, _select
 from .spaces import Space
 
 __all__ = [
@@ -36,6 +36,7 @@ __all__ = [
     "GapBatch",
     "bound_gap",
     "bound_gap_batch",
+    "certified_minimize",
     "subset_costs",
     "variance",
 ]
@@ -135,17 +136,15 @@ _MAX = np.maximum.reduce
 def _subset_extremes(
     costs: np.ndarray, subset: float, subset_rule: str, g: np.random.Generator
 ) -> tuple[np.ndarray, float, float]:
-    """One trial's ``D`` (unsorted) with ``min D`` and ``max D``.
+    """One trial's ``D`` with ``min D`` and ``max D``.
 
-    For the "best" rule one partition places both: the smallest cost first and the
-    ``k``-th smallest (the largest of ``D``) last.
+    For the "best" rule ``D`` is the head of the sorted costs (numpy's vectorised sort of 300
+    costs takes no longer than a partition), so both extremes come for free.
     """
-    n_p = costs.shape[0]
     if subset_rule == "best":
-        k = _subset_size(subset, n_p)
-        if 1 < k < n_p:
-            d = np.partition(costs, (0, k - 1))[:k]
-            return d, float(d[0]), float(d[-1])
+        k = _subset_size(subset, costs.shape[0])
+        d = np.sort(costs)[:k]
+        return d, float(d[0]), float(d[-1])
     d = _subset_unsorted(costs, subset, subset_rule, g)
     return d, float(_MIN(d)), float(_MAX(d))
 
@@ -361,7 +360,7 @@ def _row_bounds(values: np.ndarray, subset_values: np.ndarray) -> np.ndarray:
 
 
 def _check_common(subset: float, subset_rule: str, epsilon: float, n_samples: int,
-                  nan_policy: str) -> tuple:
+                  nan_policy: str, n_name: str = "n_samples") -> tuple:
     if subset_rule not in SUBSET_RULES:
         raise ValueError(f"subset_rule must be one of {SUBSET_RULES}, got {subset_rule!r}")
     if nan_policy not in NAN_POLICIES:
@@ -369,7 +368,7 @@ def _check_common(subset: float, subset_rule: str, epsilon: float, n_samples: in
     return (
         check_probability("subset", subset),
         check_probability("epsilon", epsilon),
-        check_positive_int("n_samples", n_samples),
+        check_positive_int(n_name, n_samples),
     )
 
 
@@ -495,6 +494,86 @@ def bound_gap(
         subset_values=d,
         **extra,
     )
+
+
+def certified_minimize(
+    cost: CostFunction,
+    space: Space,
+    n_samples: int,
+    n_verify: int,
+    *,
+    subset: float = 0.1,
+    subset_rule: str = "best",
+    epsilon: float = 0.01,
+    rng: int | np.random.Generator | None = None,
+    nan_policy: str = "raise",
+    tie_break: CostFunction | None = None,
+) -> tuple[PercentileResult, GapCertificate]:
+    """Theorem 1 and Theorem 2 in one call: the percentile solution and its gap certificate.
+
+    The same procedure as :func:`~nmpc_gap.percentile_minimize` followed by :func:`bound_gap`
+    (one benchmark-table trial, or one MPC step with its certificate), with one draw of the
+    ``n_samples + n_verify`` uniform decisions: the first ``n_samples`` are ``I_1``, the rest the
+    verification samples ``I_2``. Both are i.i.d. uniform and independent of each other, which
+    is all Theorem 2 asks; the cost is still evaluated on ``I_1`` and on ``I_2`` separately
+    (``D`` is chosen from ``I_1``'s costs). For the fairness estimate (``reference_value=``)
+    use the two calls.
+
+    Returns
+    -------
+    (PercentileResult, GapCertificate)
+        Equal in distribution to ``r = percentile_minimize(...)``, ``bound_gap(..., r, ...)``
+        (the random draws differ: one draw here, two there).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from nmpc_gap import Box, certified_minimize
+    >>> res, cert = certified_minimize(lambda X: (X**2).sum(1), Box([-1, -1], [1, 1]), 300, 300,
+    ...                                rng=0)
+    >>> bool(cert.bound >= res.cost - 0.0), round(cert.confidence, 3)
+    (True, 0.951)
+    """
+    n_p = check_positive_int("n_samples", n_samples)
+    subset, epsilon, n_v = _check_common(subset, subset_rule, epsilon, n_verify, nan_policy,
+                                         "n_verify")
+    g = as_generator(rng)
+    drawn = space.sample(n_p + n_v, g)
+    samples = drawn[:n_p]
+    costs = np.asarray(cost(samples), dtype=float)
+    if subset_rule == "best" and costs.shape == (n_p,):
+        # the sort that picks D also proves the costs finite (NaN sorts last, -inf first)
+        ordered = np.sort(costs)
+        if not (math.isfinite(ordered[0]) and math.isfinite(ordered[-1])):
+            costs = check_costs(costs, n_p, nan_policy=nan_policy)
+            ordered = np.sort(costs)
+        d = ordered[:_subset_size(subset, n_p)]
+        d_min, d_max = float(d[0]), float(d[-1])
+    else:
+        costs = check_costs(costs, n_p, nan_policy=nan_policy)
+        d, d_min, d_max = _subset_extremes(costs, subset, subset_rule, g)
+    i = int(costs.argmin()) if tie_break is None else _select(costs, samples, tie_break)
+    result = trusted(PercentileResult, _NO_DEFAULTS, x=samples[i], cost=float(costs[i]),
+                     index=i, samples=samples, costs=costs, n_samples=n_p)
+    verify = drawn[n_p:]
+    values, v_min, v_max = _checked_extremes(cost(verify), n_v, nan_policy)
+    cert = trusted(
+        GapCertificate,
+        _GAP_DEFAULTS,
+        bound=_bound(values, v_min, v_max, d, d_min, d_max),
+        epsilon=epsilon,
+        confidence=sample_size._confidence_rank1(n_v, epsilon),
+        n_samples=n_v,
+        subset_size=int(d.shape[0]),
+        subset_rule=subset_rule,
+        subset_fraction=subset,
+        solution_cost=result.cost,
+        n_percentile_samples=n_p,
+        samples=verify,
+        values=values,
+        subset_values=d,
+    )
+    return result, cert
 
 
 def bound_gap_batch(

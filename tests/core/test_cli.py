@@ -54,4 +54,5 @@ def test_bench_core_quick_runs_and_reports_its_floor():
         assert res[f"{mode}_ratio"] == pytest.approx(
             res[f"{mode}_trial_ms"] / res[f"{mode}_evals_ms"])
     md = bench_core.report(res)
-    assert "| single call |" in md and "samples just drawn" in md
+    assert "| single call (`certified_minimize`) |" in md and "samples just drawn" in md
+    assert "two calls" in md and res["two_calls_ratio"] > 0

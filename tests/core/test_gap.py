@@ -186,3 +186,60 @@ def test_certificates_built_on_the_hot_path_are_complete():
     assert again.to_dict() == cert.to_dict()
     with pytest.raises(dataclasses.FrozenInstanceError):
         cert.bound = 0.0
+
+
+# ----------------------------------------------------------------------------- one call
+@pytest.mark.parametrize("rule", ["best", "random", "all"])
+def test_certified_minimize_is_the_two_stage_procedure_on_one_draw(rule):
+    from nmpc_gap import certified_minimize
+
+    f = get_benchmark("levi13")
+    for seed in range(10):
+        res, cert = certified_minimize(f, f.space, 120, 90, subset_rule=rule, rng=seed)
+        g = np.random.default_rng(seed)
+        drawn = f.space.sample(210, g)
+        costs = f(drawn[:120])
+        assert res.index == int(np.argmin(costs)) and res.cost == costs.min()
+        np.testing.assert_array_equal(res.samples, drawn[:120])
+        np.testing.assert_array_equal(cert.samples, drawn[120:])
+        d = subset_costs(costs, 0.1, rule, g)  # the subset draw follows the sample draw
+        np.testing.assert_array_equal(np.sort(cert.subset_values), d)
+        assert cert.bound == _full_max(f(drawn[120:]), d)
+        assert cert.n_samples == 90 and cert.n_percentile_samples == 120
+        assert cert.solution_cost == res.cost and cert.subset_rule == rule
+
+
+@pytest.mark.parametrize("name", ["rastrigin2", "himmelblau"])
+def test_certified_minimize_theorem2_coverage(name, coverage_check):
+    from nmpc_gap import certified_minimize
+
+    f = get_benchmark(name)
+    g = np.random.default_rng(17)
+    hits = 0
+    for _ in range(2000):
+        res, cert = certified_minimize(f, f.space, 300, 300, rng=g)
+        hits += cert.bound >= res.cost - f.minimum
+    assert coverage_check(hits, 2000, cert.confidence)
+
+
+def test_certified_minimize_errors_and_nan_policy():
+    from nmpc_gap import certified_minimize
+
+    f = get_benchmark("beale")
+    with pytest.raises(ValueError, match="n_verify must be >= 1, got 0"):
+        certified_minimize(f, f.space, 50, 0)
+    with pytest.raises(ValueError, match="n_samples must be >= 1, got 0"):
+        certified_minimize(f, f.space, 0, 50)
+    with pytest.raises(ValueError, match="epsilon must be in"):
+        certified_minimize(f, f.space, 50, 50, epsilon=0.0)
+
+    def holes(X):
+        out = f(X)
+        out[::7] = np.nan
+        return out
+
+    with pytest.raises(ValueError, match=r"8 non-finite value\(s\) \(NaN or inf\) out of 50"):
+        certified_minimize(holes, f.space, 50, 60, rng=0)
+    res, cert = certified_minimize(holes, f.space, 50, 60, rng=0, nan_policy="worst")
+    assert np.isfinite(res.costs).all() and np.isfinite(cert.values).all()
+    assert res.cost == res.costs.min() and cert.bound == cert.variances.max()
