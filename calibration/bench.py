@@ -45,23 +45,25 @@ def _burn(_: int = 0) -> float:
     return time.perf_counter() - t0
 
 
-def parallel_ceiling(workers: int = 2, repeats: int = 3) -> float:
+def parallel_ceiling(workers: int = 2, repeats: int = 5) -> float:
     """How much faster ``workers`` processes finish ``workers`` copies of a CPU-bound job than one
     process finishes one copy, times ``workers``: the speed-up this machine allows right now.
 
     2.0 on two free cores; less when the cores are shared (a busy neighbour, hyper-threads).
+    Medians of ``repeats`` alternating single and parallel runs.
     """
+    import statistics
     from concurrent.futures import ProcessPoolExecutor
 
-    best = 0.0
+    single, parallel = [], []
     with ProcessPoolExecutor(max_workers=workers) as pool:
         list(pool.map(_burn, range(workers)))  # start the workers
         for _ in range(repeats):
-            t1 = _burn()
+            single.append(_burn())
             t0 = time.perf_counter()
             list(pool.map(_burn, range(workers)))
-            best = max(best, workers * t1 / (time.perf_counter() - t0))
-    return best
+            parallel.append(time.perf_counter() - t0)
+    return workers * statistics.median(single) / statistics.median(parallel)
 
 
 def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
@@ -88,6 +90,7 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
     cert = runs[2].certificate
     same = cert.content() == runs[1].certificate.content()
     ceiling = parallel_ceiling(2)
+    env_seconds = {w: sum(r["seconds"] for r in runs[w].records) for w in runs}
     t0 = time.perf_counter()
     val = validate(cert, n_val, workers=2, progress=False)
     t_val = time.perf_counter() - t0
@@ -97,6 +100,10 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
         calibration_seconds_2_workers=times[2],
         speedup=times[1] / times[2],
         parallel_ceiling=ceiling,
+        environment_seconds_1_worker=env_seconds[1],
+        environment_seconds_2_workers=env_seconds[2],
+        contention=env_seconds[2] / env_seconds[1],
+        parallel_efficiency=env_seconds[2] / (2 * times[2]),
         identical_certificates=same,
         bound=cert.bound,
         confidence=cert.confidence,
@@ -132,6 +139,12 @@ def report(res: dict[str, Any]) -> str:
          f"<= {TARGET_CALIBRATION_S:.0f} s (R=459)", ""],
         ["speed-up 1 -> 2 workers", f"{res['speedup']:.2f}x", f">= {TARGET_SPEEDUP}x",
          "identical certificates" if res["identical_certificates"] else "CERTIFICATES DIFFER"],
+        ["time in environments, 2 workers / 1 worker",
+         f"{res['contention']:.2f}x" if "contention" in res else "n/a", "1.00x ideal",
+         "> 1: the cores slow each other down (the machine, not the pool)"],
+        ["busy share of the 2 workers",
+         f"{res['parallel_efficiency']:.0%}" if "parallel_efficiency" in res else "n/a",
+         "100 % ideal", "the rest is pool start-up, batch tails and the parent"],
         ["the machine's own 2-process ceiling (a fixed CPU-bound job)",
          f"{res['parallel_ceiling']:.2f}x" if "parallel_ceiling" in res else "n/a", "2.00x ideal",
          "what two busy processes get from the 2 cores right now"],
