@@ -359,6 +359,29 @@ def _row_bounds(values: np.ndarray, subset_values: np.ndarray) -> np.ndarray:
     return outer
 
 
+def _certificate(bound: float, epsilon: float, n_v: int, d: np.ndarray, subset_rule: str,
+                 subset: float, result: PercentileResult, samples: np.ndarray,
+                 values: np.ndarray, extra: dict[str, Any] | None = None) -> GapCertificate:
+    """The :class:`GapCertificate` of validated parts (hot path: no dataclass ``__init__``)."""
+    return trusted(
+        GapCertificate,
+        _GAP_DEFAULTS,
+        bound=bound,
+        epsilon=epsilon,
+        confidence=sample_size._confidence_rank1(n_v, epsilon),
+        n_samples=n_v,
+        subset_size=int(d.shape[0]),
+        subset_rule=subset_rule,
+        subset_fraction=subset,
+        solution_cost=result.cost,
+        n_percentile_samples=result.n_samples,
+        samples=samples,
+        values=values,
+        subset_values=d,
+        **(extra or {}),
+    )
+
+
 def _check_common(subset: float, subset_rule: str, epsilon: float, n_samples: int,
                   nan_policy: str, n_name: str = "n_samples") -> tuple:
     if subset_rule not in SUBSET_RULES:
@@ -477,23 +500,8 @@ def bound_gap(
             "fairness_samples": n_f,
         }
         est.check(epsilon, stacklevel=3)
-    return trusted(
-        GapCertificate,
-        _GAP_DEFAULTS,
-        bound=bound,
-        epsilon=epsilon,
-        confidence=sample_size._confidence_rank1(n_v, epsilon),
-        n_samples=n_v,
-        subset_size=int(d.shape[0]),
-        subset_rule=subset_rule,
-        subset_fraction=subset,
-        solution_cost=result.cost,
-        n_percentile_samples=result.n_samples,
-        samples=samples,
-        values=values,
-        subset_values=d,
-        **extra,
-    )
+    return _certificate(bound, epsilon, n_v, d, subset_rule, subset, result, samples, values,
+                        extra)
 
 
 def certified_minimize(
@@ -557,22 +565,8 @@ def certified_minimize(
                      index=i, samples=samples, costs=costs, n_samples=n_p)
     verify = drawn[n_p:]
     values, v_min, v_max = _checked_extremes(cost(verify), n_v, nan_policy)
-    cert = trusted(
-        GapCertificate,
-        _GAP_DEFAULTS,
-        bound=_bound(values, v_min, v_max, d, d_min, d_max),
-        epsilon=epsilon,
-        confidence=sample_size._confidence_rank1(n_v, epsilon),
-        n_samples=n_v,
-        subset_size=int(d.shape[0]),
-        subset_rule=subset_rule,
-        subset_fraction=subset,
-        solution_cost=result.cost,
-        n_percentile_samples=n_p,
-        samples=verify,
-        values=values,
-        subset_values=d,
-    )
+    bound = _bound(values, v_min, v_max, d, d_min, d_max)
+    cert = _certificate(bound, epsilon, n_v, d, subset_rule, subset, result, verify, values)
     return result, cert
 
 

@@ -186,6 +186,12 @@ def test_certificates_built_on_the_hot_path_are_complete():
     assert again.to_dict() == cert.to_dict()
     with pytest.raises(dataclasses.FrozenInstanceError):
         cert.bound = 0.0
+    import pickle
+
+    back = pickle.loads(pickle.dumps(cert))
+    assert back.to_dict() == cert.to_dict()
+    np.testing.assert_array_equal(back.variances, cert.variances)
+    assert dataclasses.replace(cert, bound=1.5).bound == 1.5
 
 
 # ----------------------------------------------------------------------------- one call
