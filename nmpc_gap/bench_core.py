@@ -10,7 +10,10 @@ its own N_p + N_v cost evaluations (target <= 1.5x single-call, <= 1.2x batched)
 
 *Its own* evaluations run on samples just drawn, so the floor is measured that way: the median
 time of "draw N_p and N_v samples and evaluate both" minus the median time of "draw them", in
-interleaved blocks. (Evaluating one fixed array over and over is not the same work: on this
+interleaved blocks. A second reading times the evaluations inside the trial itself (the cost
+wrapped in a timer: per trial, the time in its two cost calls against the rest); evaluations
+there run slower than in isolation (the trial's own work cools the caches), so that ratio is
+the lower of the two. (Evaluating one fixed array over and over is not the same work: on this
 machine numpy's vectorised ``cos`` runs about 30 % faster on 300 points it has just seen, and a
 fixed 30 000-point batch stays in cache where fresh ones do not; those figures are reported too,
 as ``*_fixed_evals_ms``, and would understate or overstate the floor.)
@@ -18,6 +21,7 @@ as ``*_fixed_evals_ms``, and would understate or overstate the floor.)
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -86,6 +90,36 @@ def _mode(cost: Any, space: Any, n_p: int, n_v: int, trials: int, repeats: int,
     return out
 
 
+def _in_situ(cost: Any, space: Any, n_p: int, n_v: int, repeats: int,
+             g: np.random.Generator) -> dict[str, float]:
+    """Per-trial time inside and outside the cost calls of ``certified_minimize`` (medians).
+
+    The second reading of "its own evaluations": the cost is wrapped in a timer and each
+    trial's time is split into the time spent in its two cost calls and the rest (the
+    library's work, plus the wrapper's two clock calls per evaluation, so slightly overstated).
+    """
+    clock = time.perf_counter
+    inside = [0.0]
+
+    def timed_cost(X: np.ndarray) -> np.ndarray:
+        t0 = clock()
+        out = cost(X)
+        inside[0] += clock() - t0
+        return out
+
+    tot, ins = np.empty(repeats), np.empty(repeats)
+    for _ in range(5):
+        certified_minimize(timed_cost, space, n_p, n_v, rng=g)
+    for r in range(repeats):
+        inside[0] = 0.0
+        t0 = clock()
+        certified_minimize(timed_cost, space, n_p, n_v, rng=g)
+        tot[r] = clock() - t0
+        ins[r] = inside[0]
+    return {"trial": float(np.median(tot)), "inside": float(np.median(ins)),
+            "outside": float(np.median(tot - ins))}
+
+
 def run(
     *,
     quick: bool = False,
@@ -107,6 +141,7 @@ def run(
     g = np.random.default_rng(seed)
     single = _mode(cost, space, n_p, n_v, 1, repeats, g, warmup=5)
     batched = _mode(cost, space, n_p, n_v, batch_trials, batch_repeats, g, warmup=1)
+    situ = _in_situ(cost, space, n_p, n_v, repeats, g)
     return {
         "function": f.name,
         "n_p": n_p,
@@ -116,6 +151,10 @@ def run(
         "single_evals_ms": single["evals"] * 1e3,
         "single_ratio": single["trial"] / single["evals"],
         "single_fixed_evals_ms": single["fixed"] * 1e3,
+        "in_situ_trial_ms": situ["trial"] * 1e3,
+        "in_situ_evals_ms": situ["inside"] * 1e3,
+        "in_situ_library_ms": situ["outside"] * 1e3,
+        "in_situ_ratio": situ["trial"] / situ["inside"],
         "two_calls_trial_ms": single["two_calls"] * 1e3,
         "two_calls_ratio": single["two_calls"] / single["evals"],
         "batched_trial_ms": batched["trial"] * 1e3,
@@ -141,6 +180,14 @@ def report(res: dict[str, Any]) -> str:
             "<= 1.5x",
             f"{res['speedup_single_vs_paper']:.0f}x",
         ],
+        *([[
+            "single call, evaluations timed inside the trial",
+            f"{res['in_situ_trial_ms'] * 1e3:.1f} us",
+            f"{res['in_situ_evals_ms'] * 1e3:.1f} us (in the trial)",
+            f"{res['in_situ_ratio']:.2f}x",
+            "<= 1.5x",
+            "",
+        ]] if "in_situ_trial_ms" in res else []),
         *([[
             "two calls (`percentile_minimize` + `bound_gap`)",
             f"{res['two_calls_trial_ms'] * 1e3:.1f} us",
