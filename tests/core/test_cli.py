@@ -56,4 +56,5 @@ def test_bench_core_quick_runs_and_reports_its_floor():
     md = bench_core.report(res)
     assert "| single call (`certified_minimize`) |" in md and "samples just drawn" in md
     assert "two calls" in md and res["two_calls_ratio"] > 0
-    assert "timed inside the trial" in md and 0 < res["in_situ_library_ms"] < res["in_situ_trial_ms"]
+    assert "timed inside the trial" in md
+    assert 0 < res["in_situ_library_ms"] < res["in_situ_trial_ms"]
