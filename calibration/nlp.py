@@ -402,9 +402,10 @@ class RefinementNLP:
         if key != self.structure:
             raise ValueError("problem does not have this NLP's structure; use get_refiner(problem)")
 
-    def parameters(self, problem: WaypointProblem) -> np.ndarray:
-        """The parameter vector of ``problem`` (see the class docstring)."""
-        a = screen(problem)
+    def parameters(self, problem: WaypointProblem, active: ActiveSet | None = None) -> np.ndarray:
+        """The parameter vector of ``problem`` (see the class docstring); ``active`` is
+        ``screen(problem)`` if the caller already has it."""
+        a = screen(problem) if active is None else active
         self._check(problem, a)
         origin, window = self._window(problem)
         traj = np.asarray(problem.others_trajectory, dtype=float)[:, a.agents]  # (H, a, 2)
@@ -474,9 +475,11 @@ class RefinementNLP:
 _CACHE: dict[NLPStructure, RefinementNLP] = {}
 
 
-def get_refiner(problem: WaypointProblem, ipopt: IpoptSettings | None = None) -> RefinementNLP:
-    """The process-wide :class:`RefinementNLP` for ``problem``'s structure (built on first use)."""
-    key = NLPStructure.of(problem, ipopt or IpoptSettings())
+def get_refiner(problem: WaypointProblem, ipopt: IpoptSettings | None = None,
+                active: ActiveSet | None = None) -> RefinementNLP:
+    """The process-wide :class:`RefinementNLP` for ``problem``'s structure (built on first use);
+    ``active`` is ``screen(problem)`` if the caller already has it."""
+    key = NLPStructure.of(problem, ipopt or IpoptSettings(), active)
     nlp = _CACHE.get(key)
     if nlp is None:
         nlp = _CACHE[key] = RefinementNLP(key)

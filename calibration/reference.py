@@ -43,7 +43,7 @@ import numpy as np
 from nmpc_gap._validation import as_generator, check_positive_int
 from nmpc_gap.mpc import WaypointProblem
 
-from .nlp import IpoptSettings, Refinement, get_refiner
+from .nlp import IpoptSettings, Refinement, get_refiner, screen
 
 __all__ = [
     "ReferenceSettings",
@@ -343,8 +343,9 @@ def reference_optimum(
     if pool_J.min() > 0.0:  # J = 0 is the exact minimum (S >= 0): nothing to refine
         if s.top_k:
             starts = pool_X[_distinct(pool_X, pool_J, s.top_k, s.distinct_radius)]
-            refiner = get_refiner(problem, s.ipopt)
-            refinements = refiner.refine(problem, starts)
+            active = screen(problem)  # once: it keys the structure and fills the parameters
+            refiner = get_refiner(problem, s.ipopt, active)
+            refinements = refiner.refine(problem, starts, refiner.parameters(problem, active))
             ok = np.array([r.x is not None for r in refinements])
             refined_values = np.full(len(refinements), np.inf)
             if ok.any():

@@ -59,24 +59,9 @@ def subset_costs(
     if subset_rule not in SUBSET_RULES:
         raise ValueError(f"subset_rule must be one of {SUBSET_RULES}, got {subset_rule!r}")
     subset = check_probability("subset", subset)
-    costs = np.asarray(costs, dtype=float)
-    n_p = costs.shape[-1]
-    if subset_rule == "all":
-        return np.sort(costs, axis=-1)
-    k = _subset_size(subset, n_p)
-    if subset_rule == "best":
-        if k < n_p:
-            part = np.partition(costs, k - 1, axis=-1)[..., :k]
-        else:
-            part = costs
-        return np.sort(part, axis=-1)
-    g = as_generator(rng)
-    if costs.ndim == 1:
-        idx = g.choice(n_p, size=k, replace=False)
-        return np.sort(costs[idx])
-    keys = g.random(costs.shape)
-    idx = np.argpartition(keys, k - 1, axis=-1)[..., :k]
-    return np.sort(np.take_along_axis(costs, idx, axis=-1), axis=-1)
+    g = as_generator(rng) if subset_rule == "random" else None
+    d = _subset_unsorted(np.asarray(costs, dtype=float), subset, subset_rule, g)
+    return np.sort(d, axis=-1)
 
 
 def variance(values: np.ndarray, sorted_subset: np.ndarray) -> np.ndarray:
@@ -96,7 +81,7 @@ def variance(values: np.ndarray, sorted_subset: np.ndarray) -> np.ndarray:
 
 
 def _subset_unsorted(
-    costs: np.ndarray, subset: float, subset_rule: str, g: np.random.Generator
+    costs: np.ndarray, subset: float, subset_rule: str, g: np.random.Generator | None
 ) -> np.ndarray:
     """:func:`subset_costs` without the final sort (validated arguments; hot path)."""
     n_p = costs.shape[-1]
