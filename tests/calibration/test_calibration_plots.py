@@ -21,8 +21,14 @@ def test_plot_gap_distribution_draws_bound_and_cutoff():
 
 
 def test_plot_without_axes_makes_a_standalone_figure():
+    import subprocess
     import sys
 
     ax = plot_gap_distribution([0.0, 0.01, np.nan], 0.02)
     assert ax.figure is not None
-    assert "matplotlib.pyplot" not in sys.modules
+    # pyplot must not be imported by the plot; checked in a fresh interpreter, since any other
+    # test in this process may have imported it
+    code = ("import sys; from nmpc_gap.calibration.plots import plot_gap_distribution; "
+            "plot_gap_distribution([0.0, 0.01], 0.02); "
+            "assert 'matplotlib.pyplot' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)
