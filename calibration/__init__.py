@@ -3,7 +3,7 @@
 Paper Section III-B (Theorem 3) and IV-C. The main entry points:
 
 * :func:`calibrate` — certify the per-step optimality gap over R sampled environments, one
-  :class:`~nmpc_gap.mpc_certificate.CalibrationCertificate` per N_p;
+  :class:`~nmpc_gap.mpc.certificate.CalibrationCertificate` per N_p;
 * :func:`validate` — check a certificate on fresh environments (the paper's Fig. 4);
 * :func:`reference_optimum` — the reference ``J*`` of one MPC problem (samples, rim grid, IPOPT
   refinement with CasADi, exact local search) and :func:`dense_check` for its quality.
@@ -26,20 +26,25 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from .calibrate import (
+from nmpc_gap.calibration.calibrate import (
     CalibrationRun,
     ClosedLoopSettings,
     DenseCheckSettings,
     calibrate,
     run_calibration,
 )
-from .checkpoint import Checkpoint, CheckpointError
-from .validate import ValidationResult, clopper_pearson, save_validation, validate
+from nmpc_gap.calibration.checkpoint import Checkpoint, CheckpointError
+from nmpc_gap.calibration.validate import (
+    ValidationResult,
+    clopper_pearson,
+    save_validation,
+    validate,
+)
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .nlp import IpoptSettings
-    from .plots import plot_calibration, plot_gap_distribution, plot_validation
-    from .reference import (
+    from nmpc_gap.calibration.nlp import IpoptSettings
+    from nmpc_gap.calibration.plots import plot_calibration, plot_gap_distribution, plot_validation
+    from nmpc_gap.calibration.reference import (
         DenseCheck,
         ReferenceResult,
         ReferenceSettings,

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from nmpc_gap.mpc import MPCConfig
+from nmpc_gap.arena.waypoint import MPCConfig
 
 __all__ = ["bounds_data"]
 
@@ -25,7 +25,7 @@ QUICK_POOL_SIZE = 400
 
 def bounds_data(*, quick: bool, seed: int) -> dict[str, Any]:
     """``{"gaps", "gap_range", "label", "note"}`` for the bounds experiment's NMPC row."""
-    from .calibrate import run_calibration
+    from nmpc_gap.calibration.calibrate import run_calibration
 
     n = QUICK_POOL_SIZE if quick else POOL_SIZE
     run = run_calibration(

@@ -2,13 +2,13 @@
 
 Definition (optimality_gap_RV) made concrete: for environment ``i = 0 .. R-1``
 
-1. draw a scene ``d`` with :meth:`nmpc_gap.arena.SceneDistribution.sample` (the distribution
+1. draw a scene ``d`` with :meth:`nmpc_gap.arena.scene.SceneDistribution.sample` (the distribution
    ``env.reset`` uses);
 2. pose the MPC problem (eq. NMPC-B) at the start pose (``states="start"``, the paper) or at a
    uniformly drawn step of a closed-loop episode of the controller in ``nmpc_gap/UnicycleGrid-v0``
    (``states="closed_loop"``, the states the controller actually meets; see
    :class:`ClosedLoopSettings`);
-3. solve it with the controller itself, :meth:`nmpc_gap.mpc.PercentileMPC.solve` (i.e.
+3. solve it with the controller itself, :meth:`nmpc_gap.arena.waypoint.PercentileMPC.solve` (i.e.
    :func:`nmpc_gap.percentile_minimize` with ``N_p`` samples), for every requested ``N_p``;
 4. compute the reference optimum with :func:`nmpc_gap.calibration.reference_optimum` (shared by
    every ``N_p`` of the run) and the gap ``J(s*) - min(J*_ref, J(s*)) >= 0``, all values measured
@@ -16,7 +16,7 @@ Definition (optimality_gap_RV) made concrete: for environment ``i = 0 .. R-1``
 
 By Theorem 3 the largest of the R gaps bounds a fresh step's gap with probability ``1 - epsilon``
 at confidence ``1 - (1 - epsilon)^R`` (:meth:`nmpc_gap.RepeatedGapCertificate.from_gaps`). The
-result is one :class:`nmpc_gap.mpc_certificate.CalibrationCertificate` per ``N_p``, whose
+result is one :class:`nmpc_gap.mpc.certificate.CalibrationCertificate` per ``N_p``, whose
 ``config`` is exactly ``PercentileMPC(config=MPCConfig(n_samples=N_p, ...),
 scene_distribution=...).configuration()``, so :meth:`PercentileMPC.from_certificate` accepts it.
 
@@ -52,16 +52,15 @@ from typing import Any
 import numpy as np
 
 from nmpc_gap import __version__
-from nmpc_gap._validation import check_positive_int, check_probability
-from nmpc_gap.arena import SceneDistribution
-from nmpc_gap.binomial import clopper_pearson_upper
-from nmpc_gap.mpc import MPCConfig, PercentileMPC, WaypointProblem
-from nmpc_gap.mpc_certificate import CalibrationCertificate, config_hash
-from nmpc_gap.repeated import RepeatedGapCertificate
-
-from .checkpoint import Checkpoint, key_hash
-from .executors import make_batches, open_executor, resolve_workers, run_batches
-from .reference import ReferenceSettings, dense_check, reference_optimum
+from nmpc_gap.arena.scene import SceneDistribution
+from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC, WaypointProblem
+from nmpc_gap.calibration.checkpoint import Checkpoint, key_hash
+from nmpc_gap.calibration.executors import make_batches, open_executor, resolve_workers, run_batches
+from nmpc_gap.calibration.reference import ReferenceSettings, dense_check, reference_optimum
+from nmpc_gap.certify._validation import check_positive_int, check_probability
+from nmpc_gap.certify.binomial import clopper_pearson_upper
+from nmpc_gap.certify.repeated import RepeatedGapCertificate
+from nmpc_gap.mpc.certificate import CalibrationCertificate, config_hash
 
 __all__ = [
     "STATES",
@@ -550,7 +549,7 @@ class CalibrationRun:
         os.replace(tmp, p)
         paths["gaps"] = p
         if plot:
-            from .plots import plot_calibration
+            from nmpc_gap.calibration.plots import plot_calibration
 
             fig = plot_calibration(self)
             p = out / "calibration_gaps.png"

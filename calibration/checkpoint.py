@@ -30,7 +30,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from nmpc_gap.mpc_certificate import diff_configs
+from nmpc_gap.mpc.certificate import diff_configs
 
 __all__ = ["Checkpoint", "CheckpointError", "canonical_json", "key_hash"]
 

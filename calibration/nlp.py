@@ -27,7 +27,7 @@ the lattice window of ``S``) enter as the parameter vector, so nothing is rebuil
 ``S`` is the lattice's bilinear interpolation on the window of nodes that covers the box
 (``ceil(2 r_max / h) + 2`` nodes per axis: 10 x 9 on the paper's grid), written in SX as the
 tensor product of hat functions ``sum_ij V_ij hat(u - i) hat(v - j)``, ``hat(t) = max(0,
-1 - |t|)``, which equals the interpolant of :class:`~nmpc_gap.distance_field.DistanceField` to
+1 - |t|)``, which equals the interpolant of :class:`~nmpc_gap.arena.distance_field.DistanceField` to
 rounding. (An earlier version passed all ~2 700 lattice values to a parametric
 ``casadi.interpolant``; with the screening this cut a solve from ~4.8 ms to ~2.7 ms.)
 
@@ -40,7 +40,8 @@ rollout positions and to the waypoint itself (a waypoint inside an obstacle is i
 0.4 m x 0.48 m cells; at most :data:`OBSTACLE_SLOTS` = 6 (the nearest) are used.
 
 The smooth model is only a guide: every refined point is re-scored with the numpy augmented cost
-``J`` of :class:`nmpc_gap.mpc.WaypointProblem` (the controller's own), so a model error can only
+``J`` of :class:`nmpc_gap.arena.waypoint.WaypointProblem` (the controller's own), so a model error
+can only
 make the reference weaker (measured by the dense check in :mod:`nmpc_gap.calibration.reference`),
 never make a gap negative.
 """
@@ -53,9 +54,9 @@ from typing import Any
 
 import numpy as np
 
-from nmpc_gap.arena import WORKSPACE_HIGH, WORKSPACE_LOW
-from nmpc_gap.mpc import WaypointProblem
-from nmpc_gap.unicycle import U_HIGH
+from nmpc_gap.arena.scene import WORKSPACE_HIGH, WORKSPACE_LOW
+from nmpc_gap.arena.unicycle import U_HIGH
+from nmpc_gap.arena.waypoint import WaypointProblem
 
 __all__ = [
     "IpoptSettings",

@@ -4,7 +4,8 @@ The paper measures the optimality gap of a percentile solution against "gradient
 best out of 2000 uniformly chosen samples". An underestimated ``J*`` (a reference that is too
 high) makes every gap, hence the certificate of Theorem 3, optimistic, so
 :func:`reference_optimum` goes beyond that single start. On the augmented cost ``J`` of
-:class:`nmpc_gap.mpc.WaypointProblem` (the numpy function the controller itself minimises) it
+:class:`nmpc_gap.arena.waypoint.WaypointProblem` (the numpy function the controller itself
+minimises) it
 
 1. draws ``n_samples`` (2000) uniform samples of the waypoint set ``Annulus(p, r_min, r_max) ∩ W``
    (the paper's reference starts here; ``best_sample_value`` records their best);
@@ -40,10 +41,9 @@ from typing import Any
 
 import numpy as np
 
-from nmpc_gap._validation import as_generator, check_positive_int
-from nmpc_gap.mpc import WaypointProblem
-
-from .nlp import IpoptSettings, Refinement, get_refiner, screen
+from nmpc_gap.arena.waypoint import WaypointProblem
+from nmpc_gap.calibration.nlp import IpoptSettings, Refinement, get_refiner, screen
+from nmpc_gap.certify._validation import as_generator, check_positive_int
 
 __all__ = [
     "ReferenceSettings",

@@ -3,7 +3,7 @@
 The paper checks Theorem 3 by drawing 50 000 further environments, computing the gap of the
 percentile solution in each exactly as during calibration, and comparing the empirical
 distribution with the certified bound: the bound should exceed the empirical 99 % cutoff.
-:func:`validate` does that for a :class:`~nmpc_gap.mpc_certificate.CalibrationCertificate`
+:func:`validate` does that for a :class:`~nmpc_gap.mpc.certificate.CalibrationCertificate`
 (or several, one per ``N_p``, sharing environments and references) and also reports the fraction
 of gaps at or under the bound with a Clopper-Pearson interval: Theorem 3 claims
 ``P[gap <= bound] >= 1 - epsilon`` (with the certificate's confidence), so an interval lying
@@ -30,21 +30,20 @@ from typing import Any
 
 import numpy as np
 
-from nmpc_gap._validation import check_positive_int, check_probability
-from nmpc_gap.arena import SceneDistribution
-from nmpc_gap.binomial import clopper_pearson
-from nmpc_gap.certificates import CertificateError
-from nmpc_gap.mpc import MPCConfig
-from nmpc_gap.mpc_certificate import CalibrationCertificate, config_hash, diff_configs
-
-from .calibrate import (
+from nmpc_gap.arena.scene import SceneDistribution
+from nmpc_gap.arena.waypoint import MPCConfig
+from nmpc_gap.calibration.calibrate import (
     ClosedLoopSettings,
     DenseCheckSettings,
     RunSpec,
     execute,
     reference_figures,
 )
-from .reference import ReferenceSettings
+from nmpc_gap.calibration.reference import ReferenceSettings
+from nmpc_gap.certify._validation import check_positive_int, check_probability
+from nmpc_gap.certify.binomial import clopper_pearson
+from nmpc_gap.certify.records import CertificateError
+from nmpc_gap.mpc.certificate import CalibrationCertificate, config_hash, diff_configs
 
 __all__ = ["ValidationResult", "validate", "clopper_pearson", "spec_from_certificates"]
 
@@ -316,7 +315,7 @@ def save_validation(results: dict[int, ValidationResult] | ValidationResult,
     os.replace(tmp, p)
     paths["gaps"] = p
     if plot:
-        from .plots import plot_validation
+        from nmpc_gap.calibration.plots import plot_validation
 
         fig = plot_validation(list(res.values()))
         p = out / "validation_gaps.png"

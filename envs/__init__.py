@@ -21,8 +21,8 @@ from typing import TYPE_CHECKING, Any
 from gymnasium.envs.registration import register, registry
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from .rendering import ArenaRenderer, draw_arena, render_arena
-    from .unicycle_grid import UnicycleGridEnv
+    from nmpc_gap.envs.rendering import ArenaRenderer, draw_arena, render_arena
+    from nmpc_gap.envs.unicycle_grid import UnicycleGridEnv
 
 __all__ = [
     "UNICYCLE_GRID_ID",

@@ -23,8 +23,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from nmpc_gap.arena import WORKSPACE_HIGH, WORKSPACE_LOW, Scene
-from nmpc_gap.unicycle import ROBOT_RADIUS
+from nmpc_gap.arena.scene import WORKSPACE_HIGH, WORKSPACE_LOW, Scene
+from nmpc_gap.arena.unicycle import ROBOT_RADIUS
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from matplotlib.axes import Axes
@@ -114,7 +114,7 @@ def draw_arena(
 
     Args:
         ax: matplotlib axes to draw on.
-        scene: the :class:`~nmpc_gap.arena.Scene` (its cells; its poses are not drawn).
+        scene: the :class:`~nmpc_gap.arena.scene.Scene` (its cells; its poses are not drawn).
         agent: controlled robot pose ``(x, y, heading)``.
         others: uncontrolled robot poses ``(m, 3)`` (``None`` for none).
         waypoints: sampled waypoints ``(n, 2)`` (optional).

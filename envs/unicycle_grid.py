@@ -2,8 +2,9 @@
 
 Registered as ``nmpc_gap/UnicycleGrid-v0`` when :mod:`nmpc_gap.envs` is imported. The arena model
 (grid, scenes, barrier ``h``, shortest-path distance ``S``, unicycle dynamics and the Lyapunov
-waypoint controller) lives in the numpy-only core (:mod:`nmpc_gap.arena`,
-:mod:`nmpc_gap.distance_field`, :mod:`nmpc_gap.unicycle`); this module adds the episode logic,
+waypoint controller) lives in the numpy-only core (:mod:`nmpc_gap.arena.scene`,
+:mod:`nmpc_gap.arena.distance_field`, :mod:`nmpc_gap.arena.unicycle`); this module adds the episode
+logic,
 the moving uncontrolled robots, rewards and rendering.
 """
 
@@ -17,7 +18,8 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
-from nmpc_gap.arena import (
+from nmpc_gap.arena.distance_field import distance_field
+from nmpc_gap.arena.scene import (
     GRID_SHAPE,
     WORKSPACE_HIGH,
     WORKSPACE_LOW,
@@ -26,8 +28,7 @@ from nmpc_gap.arena import (
     barrier,
     sample_scene,
 )
-from nmpc_gap.distance_field import distance_field
-from nmpc_gap.unicycle import (
+from nmpc_gap.arena.unicycle import (
     ANGULAR_GAIN,
     DT,
     LINEAR_GAIN,
@@ -88,11 +89,12 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     0.4 m x 0.48 m cells (row 0 at the bottom, y = -1.2; column 0 at the left, x = -1.6). Each
     episode is one environment *d* of the paper's set *D*: 8 static-obstacle cells, 3 goal cells,
     the controlled robot and (by default) one uncontrolled robot, drawn by
-    `nmpc_gap.arena.sample_scene` so that a goal is reachable from the start. The task is to
+    `nmpc_gap.arena.scene.sample_scene` so that a goal is reachable from the start. The task is to
     reach any goal cell without entering an obstacle cell, leaving W, or touching another robot.
 
     The uncontrolled robots move: each drives with the same Lyapunov waypoint controller as the
-    paper's robot (`nmpc_gap.unicycle.lyapunov_control`), on a random walk over the cell graph:
+    paper's robot (`nmpc_gap.arena.unicycle.lyapunov_control`), on a random walk over the cell
+    graph:
     it first drives to the centre of its own cell, then repeatedly to the centre of a uniformly
     chosen 4-neighbouring non-obstacle cell (goal cells included; not straight back unless it is
     a dead end), drawn from `env.np_random` when it arrives within 0.05 m. Its linear speed is
@@ -139,7 +141,7 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     ## Rewards
 
     With *S* the shortest-path (geodesic) distance from a point to the nearest goal cell
-    (`nmpc_gap.distance_field`, 0 inside goal cells), the reward of a step is
+    (`nmpc_gap.arena.distance_field`, 0 inside goal cells), the reward of a step is
 
     *r = (S(p<sub>k</sub>) - S(p<sub>k+1</sub>)) + 10 · [reached goal] - 10 · [collision]*
 
@@ -152,7 +154,7 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
 
     ## Starting State
 
-    A scene drawn by `nmpc_gap.arena.sample_scene(env.np_random, n_obstacles=..., n_goals=...,
+    A scene drawn by `nmpc_gap.arena.scene.sample_scene(env.np_random, n_obstacles=..., n_goals=...,
     n_others=..., grid_shape=..., max_tries=..., min_separation=...)`, uniform on the paper's set
     *D*: robots start uniformly in cells that are neither obstacle nor goal, with uniform
     headings, and a 4-connected path of non-obstacle cells joins the controlled robot's cell to a
@@ -203,7 +205,7 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
       matplotlib `Figure` on an Agg canvas) or `"human"` (a pyplot window, redrawn on every
       `reset`/`step`; needs an interactive matplotlib backend, shows nothing headless).
     - `n_obstacles=8`, `n_goals=3`, `n_others=1`, `grid_shape=(5, 8)`, `max_tries=10000`,
-      `min_separation=0.0`: the scene distribution (`nmpc_gap.arena.SceneDistribution`), the
+      `min_separation=0.0`: the scene distribution (`nmpc_gap.arena.scene.SceneDistribution`), the
       paper's by default. `min_separation > 0` (not in the paper) starts the uncontrolled robots
       at least that far from the controlled one, e.g. 0.18 so that the barrier starts >= 0;
       with 0 an uncontrolled robot can start within 0.11 m (a collision on the first step).
@@ -403,7 +405,7 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             return None
         if self._scene is None:
             raise RuntimeError("call reset() before render()")
-        from .rendering import ArenaRenderer, HumanWindow
+        from nmpc_gap.envs.rendering import ArenaRenderer, HumanWindow
 
         waypoints, costs, chosen = self._waypoints or (None, None, None)
         text = f"t = {self._steps * self.dt:5.2f} s   S = {self._distance:4.2f} m"

@@ -5,39 +5,68 @@ Applications to Nonlinear Safety-Critical Systems": percentile optimisation with
 arithmetic (Theorem 1), an optimality-gap bound by a second round of sampling (Theorem 2) and a
 bound over repeated problems such as MPC steps (Theorem 3).
 
-The core needs only numpy (scipy for a few statistics, imported lazily); the Gymnasium
-environment lives in :mod:`nmpc_gap.envs` and the CasADi-based calibration in
-:mod:`nmpc_gap.calibration`.
+Subpackages, each with one job (arrows point down only)::
+
+    commands, experiments, bench -> calibration -> envs -> arena -> mpc -> certify
+
+- :mod:`nmpc_gap.certify` -- Theorems 1-3 and the other bounds (numpy + scipy.stats only);
+- :mod:`nmpc_gap.mpc` -- the sampling MPC's solution record and calibration certificate;
+- :mod:`nmpc_gap.arena` -- the paper's robot world and its waypoint MPC preset;
+- :mod:`nmpc_gap.envs` -- the Gymnasium environment; :mod:`nmpc_gap.calibration` -- Theorem 3
+  offline (CasADi reference optimum);
+- :mod:`nmpc_gap.experiments`, :mod:`nmpc_gap.bench`, :mod:`nmpc_gap.commands` -- the paper's
+  experiments, the speed benchmarks and the CLI.
 """
 
 from __future__ import annotations
 
-from ._version import __version__
-from .aposteriori import SolutionCertificate, certify_solution
-from .arena import Scene, SceneDistribution, barrier, sample_scene
-from .certificates import CertificateError
-from .distance_field import DistanceField, distance_field
-from .extreme_value import (
-    ExtremeValueGapCertificate,
-    MinimumInterval,
-    evt_bound_gap,
-    minimum_interval,
+from nmpc_gap._version import __version__
+from nmpc_gap.arena import (
+    DistanceField,
+    MPCConfig,
+    PercentileMPC,
+    Scene,
+    SceneDistribution,
+    WaypointProblem,
+    barrier,
+    distance_field,
+    lyapunov_control,
+    sample_scene,
+    unicycle_step,
 )
-from .fairness import FairnessEstimate, FairnessWarning, estimate_p
-from .gap import GapBatch, GapCertificate, bound_gap, bound_gap_batch, certified_minimize
-from .mean_gap import MeanGapCertificate, mean_gap_bound
-from .mpc import MPCConfig, MPCSolution, PercentileMPC, WaypointProblem
-from .mpc_certificate import CalibrationCertificate, CertificateMismatchError
-from .percentile import (
+from nmpc_gap.certify import (
+    Annulus,
+    Box,
+    CertificateError,
+    ExtremeValueGapCertificate,
+    FairnessEstimate,
+    FairnessWarning,
+    Finite,
+    GapBatch,
+    GapCertificate,
+    MeanGapCertificate,
+    MinimumInterval,
     PercentileBatch,
     PercentileResult,
+    Permutations,
+    RepeatedGapCertificate,
+    SolutionCertificate,
+    Space,
+    bound_gap,
+    bound_gap_batch,
+    certified_minimize,
+    certify_solution,
+    confidence,
+    epsilon_for,
+    estimate_p,
+    evt_bound_gap,
+    mean_gap_bound,
+    minimum_interval,
     percentile_minimize,
     percentile_minimize_batch,
+    samples_needed,
 )
-from .repeated import RepeatedGapCertificate
-from .sample_size import confidence, epsilon_for, samples_needed
-from .spaces import Annulus, Box, Finite, Permutations, Space
-from .unicycle import lyapunov_control, unicycle_step
+from nmpc_gap.mpc import CalibrationCertificate, CertificateMismatchError, MPCSolution
 
 __all__ = [
     "__version__",

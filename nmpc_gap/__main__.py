@@ -1,5 +1,5 @@
 """``python -m nmpc_gap`` is the ``nmpc-gap`` command."""
 
-from .cli import main
+from nmpc_gap.commands.main import main
 
 raise SystemExit(main())

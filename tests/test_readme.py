@@ -14,7 +14,7 @@ def test_readme_python_block_runs(index, tmp_path, monkeypatch):
     code = BLOCKS[index]
     if "from_certificate" in code:
         from nmpc_gap import CalibrationCertificate, PercentileMPC
-        from nmpc_gap.mpc_certificate import config_hash
+        from nmpc_gap.mpc.certificate import config_hash
 
         cfg = PercentileMPC().configuration()
         out = tmp_path / "nmpc-gap-calibration"

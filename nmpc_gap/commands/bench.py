@@ -8,9 +8,9 @@ import json
 from pathlib import Path
 
 TARGETS = {  # module with run(*, quick) -> dict and report(dict) -> Markdown
-    "core": "nmpc_gap.bench_core",
-    "mpc": "nmpc_gap.bench_mpc",
-    "calibration": "nmpc_gap.calibration.bench",
+    "core": "nmpc_gap.bench.core",
+    "mpc": "nmpc_gap.bench.mpc",
+    "calibration": "nmpc_gap.bench.calibration",
 }
 
 

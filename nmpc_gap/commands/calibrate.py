@@ -4,7 +4,7 @@ Writes, into ``--out`` (default ``./nmpc-gap-calibration/``; not ``calibration/`
 package's source directory in a checkout):
 
 * ``certificate_np{N_p}.json`` for each ``--samples`` value — the
-  :class:`~nmpc_gap.mpc_certificate.CalibrationCertificate` that
+  :class:`~nmpc_gap.mpc.certificate.CalibrationCertificate` that
   ``PercentileMPC.from_certificate`` loads;
 * ``gaps.npz`` — per-environment gaps, percentile costs and references
   (``np.load(..., allow_pickle=False)``);

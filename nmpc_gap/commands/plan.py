@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..sample_size import confidence, epsilon_for, samples_needed
+from nmpc_gap.certify.sample_size import confidence, epsilon_for, samples_needed
 
 
 def register(sub: argparse._SubParsersAction) -> None:

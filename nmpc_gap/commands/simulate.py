@@ -1,6 +1,6 @@
 """``nmpc-gap simulate``: closed-loop episodes of the percentile MPC in the robot arena.
 
-Runs :func:`nmpc_gap.simulation.simulate` (episodes seeded from ``SeedSequence(--seed)``) in
+Runs :func:`nmpc_gap.arena.simulation.simulate` (episodes seeded from ``SeedSequence(--seed)``) in
 ``nmpc_gap/UnicycleGrid-v0``, prints success rate, collisions, mean steps to goal, per-step solve
 time percentiles and the fallback count, and optionally writes the summary as JSON (``--json``)
 and an animation of one episode (``--gif``). Registration imports nothing heavy: gymnasium and
@@ -77,8 +77,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from ..mpc import MPCConfig
-    from ..simulation import build_controller, episode_seeds, make_env, run_episode, simulate
+    from nmpc_gap.arena.simulation import (
+        build_controller,
+        episode_seeds,
+        make_env,
+        run_episode,
+        simulate,
+    )
+    from nmpc_gap.arena.waypoint import MPCConfig
 
     if args.gif is not None and args.gif_episode >= args.episodes:
         raise ValueError(f"--gif-episode must be < --episodes ({args.episodes}), got "
@@ -87,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     config = None
     if args.samples is not None:
         if args.certificate is not None:
-            from ..mpc_certificate import CalibrationCertificate
+            from nmpc_gap.mpc.certificate import CalibrationCertificate
 
             cert = CalibrationCertificate.from_json(args.certificate)
             config = dataclasses.replace(MPCConfig(**cert.config["mpc"]),
@@ -104,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
                                         indent=2) + "\n")
         print(f"summary written to {args.json}")
     if args.gif is not None:
-        from ..animation import save_episode_gif
+        from nmpc_gap.arena.animation import save_episode_gif
 
         env = make_env(mpc, **env_kwargs)
         try:

@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from .calibrate import add_execution_args
+from nmpc_gap.commands.calibrate import add_execution_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from ..binomial import clopper_pearson
+from nmpc_gap.certify.binomial import clopper_pearson
 
 __all__ = [
     "PAPER",
@@ -201,7 +201,7 @@ def save_figure(fig: Any, path: pathlib.Path, dpi: int = 130) -> pathlib.Path:
 def _meta(target: str, *, quick: bool, seed: int, elapsed: float) -> dict[str, Any]:
     import scipy
 
-    from .. import __version__
+    from nmpc_gap import __version__
 
     cmd = f"nmpc-gap reproduce {target} --seed {seed}" + (" --quick" if quick else "")
     return {

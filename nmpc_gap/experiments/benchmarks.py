@@ -1,7 +1,7 @@
 """Benchmark-function validation of Theorem 2 (paper Section IV-B, Table benchmark data).
 
 For each benchmark (2-D and 10-D Rastrigin, Ackley, Beale, Levi N.13, Himmelblau on the domains
-of :mod:`nmpc_gap.functions`): a percentile solution from ``N_p = 300`` uniform samples
+of :mod:`nmpc_gap.experiments.functions`): a percentile solution from ``N_p = 300`` uniform samples
 (Theorem 1), the variance function (eq. variance) on a 10 % subset ``D`` of ``I_1``, and the
 bound ``V*_{N_v}`` from ``N_v = 300`` fresh samples. With the paper's assumption ``p >= 0.01``
 (eq. min_prob) Theorem 2 gives the expected success probability ``1 - 0.99**300 = 0.951``
@@ -21,7 +21,8 @@ statistics use :func:`nmpc_gap.percentile_minimize_batch` / :func:`nmpc_gap.boun
 (statistically identical to single calls, one cost call per chunk of trials).
 
 An extra row (not in the paper's table) runs Ackley on the wide domain ``[-32.768, 32.768]^2``
-of other collections; :mod:`nmpc_gap.functions` uses Wikipedia's ``[-5, 5]^2`` (the list the
+of other collections; :mod:`nmpc_gap.experiments.functions` uses Wikipedia's ``[-5, 5]^2`` (the
+list the
 paper's names come from), and the extra row shows that the domain changes the outcome
 qualitatively.
 """
@@ -35,12 +36,12 @@ from typing import Any
 
 import numpy as np
 
-from ..functions import BENCHMARKS, BenchmarkFunction, ackley
-from ..gap import bound_gap, bound_gap_batch, subset_costs, variance
-from ..percentile import percentile_minimize, percentile_minimize_batch
-from ..sample_size import confidence as theorem_confidence
-from ..spaces import Box
-from . import _report
+from nmpc_gap.certify.gap import bound_gap, bound_gap_batch, subset_costs, variance
+from nmpc_gap.certify.percentile import percentile_minimize, percentile_minimize_batch
+from nmpc_gap.certify.sample_size import confidence as theorem_confidence
+from nmpc_gap.certify.spaces import Box
+from nmpc_gap.experiments import _report
+from nmpc_gap.experiments.functions import BENCHMARKS, BenchmarkFunction, ackley
 
 __all__ = ["BenchmarkConfig", "EXTRA_FUNCTIONS", "run", "run_function"]
 
@@ -73,7 +74,8 @@ EXTRA_FUNCTIONS: dict[str, BenchmarkFunction] = {
         (0.0, 0.0),
     ),
 }
-"""Extra rows beyond :data:`nmpc_gap.functions.BENCHMARKS` (not part of the paper's table)."""
+"""Extra rows beyond :data:`nmpc_gap.experiments.functions.BENCHMARKS` (not part of the paper's
+table)."""
 
 
 @dataclass(frozen=True)
@@ -414,7 +416,8 @@ def _markdown(rows: list[dict[str, Any]], config: BenchmarkConfig) -> str:
     ack_text = ""
     if ack is not None and wide is not None:
         ack_text = f"""
-- *Ackley's domain matters.* `nmpc_gap.functions` searches Ackley on [-5, 5]^2 (Wikipedia's list
+- *Ackley's domain matters.* `nmpc_gap.experiments.functions` searches Ackley on [-5, 5]^2
+(Wikipedia's list
   of test functions, which the paper's names "Levi N.13" and "Himmelblau" point to); there the
   best rule held in {100 * ack['true_success_probability']:.1f} % of trials (tightness
   {_report.fmt(ack['tightness_median'], 3)}x, reference implementation 4x). On the wider
@@ -434,7 +437,8 @@ solution, the variance function on a {100 * config.subset:.0f} % subset D of I_1
 {config.epsilon}, so Theorem 2 promises success probability 1-(1-0.01)^300 =
 {rows[0]['expected_success_probability']:.4f} if p >= epsilon. {n_trials} trials per function and
 subset rule; both rules use the same percentile solutions (same I_1 and true gaps). Domains are
-those of `nmpc_gap.functions` (global minimum 0 for all). "true" = fraction of trials with
+those of `nmpc_gap.experiments.functions` (global minimum 0 for all). "true" = fraction of trials
+with
 bound >= true gap, with a 95 % Clopper-Pearson interval. Runtime = one `percentile_minimize` plus
 one `bound_gap` call, median over {config.n_timing} single-call trials on this machine (the
 {n_trials}-trial statistics themselves use the batched functions).

@@ -3,7 +3,8 @@
 Per-instance bounds on the percentile solution's gap ``J(s*_{N_p}) - J*``, each on the *same*
 percentile solutions (``N_p = 300``; trials vectorised with
 :func:`nmpc_gap.percentile_minimize_batch`), on the six benchmark functions of
-:mod:`nmpc_gap.functions` and the 10-node TSP instance of :mod:`nmpc_gap.experiments.tsp`:
+:mod:`nmpc_gap.experiments.functions` and the 10-node TSP instance of
+:mod:`nmpc_gap.experiments.tsp`:
 
 ========================== ================================================ ===========  =======
 bound                      what                                             extra evals  nominal
@@ -16,12 +17,13 @@ bound                      what                                             extr
 ``evt_conservative_i1``    EVT interval, ``alpha = dim``, ``I_1`` only       0            0.95*
 ========================== ================================================ ===========  =======
 
-(* asymptotic; see :mod:`nmpc_gap.extreme_value`.) Theorem 2 uses ``epsilon = 0.01`` and
+(* asymptotic; see :mod:`nmpc_gap.certify.extreme_value`.) Theorem 2 uses ``epsilon = 0.01`` and
 ``N_v = 300`` (``1 - 0.99**300 = 0.951``); the pooled EVT bounds use the same budget, ``N_p +
 N_v = 600`` evaluations, with ``k = 10`` and ``delta = 0.05``. For each bound: coverage = the
 fraction of trials with bound >= true gap (Clopper-Pearson 95 % interval) and tightness = the
 median over trials of bound / true gap. For the Theorem 2 rows the fairness diagnostic of
-:mod:`nmpc_gap.fairness` is run on held-out samples as well (median ``p_hat``, share of trials
+:mod:`nmpc_gap.certify.fairness` is run on held-out samples as well (median ``p_hat``, share of
+trials
 it warns on, coverage with and without a warning), with the very subset ``D`` of each trial's
 bound (``GapBatch.subsets``).
 A bound counts as *valid* when its coverage is not significantly below nominal (the 95 %
@@ -31,7 +33,7 @@ below ``tightness_target`` (3x, the issue's target).
 Repeated problems (Theorem 3, Definition optimality_gap_RV): a pool of percentile gaps per
 problem is the gap law; each trial draws ``R`` gaps from it and computes the max bound
 (Theorem 3), the Wilks order-statistic bound and the Hoeffding / empirical-Bernstein mean-gap
-bounds (:mod:`nmpc_gap.mean_gap`, with ``B`` an analytic bound on any gap).
+bounds (:mod:`nmpc_gap.certify.mean_gap`, with ``B`` an analytic bound on any gap).
 
 NMPC calibration row: see :func:`nmpc_calibration_data` (the hook).
 """
@@ -47,15 +49,15 @@ from typing import Any
 
 import numpy as np
 
-from .. import sample_size
-from ..extreme_value import evt_bound_gap, evt_bound_gap_batch, tail_index
-from ..fairness import estimate_p_batch
-from ..functions import BENCHMARKS, BenchmarkFunction
-from ..gap import bound_gap, bound_gap_batch
-from ..mean_gap import mean_gap_bound
-from ..percentile import percentile_minimize, percentile_minimize_batch
-from ..spaces import Permutations, Space
-from . import _report
+from nmpc_gap.certify import sample_size
+from nmpc_gap.certify.extreme_value import evt_bound_gap, evt_bound_gap_batch, tail_index
+from nmpc_gap.certify.fairness import estimate_p_batch
+from nmpc_gap.certify.gap import bound_gap, bound_gap_batch
+from nmpc_gap.certify.mean_gap import mean_gap_bound
+from nmpc_gap.certify.percentile import percentile_minimize, percentile_minimize_batch
+from nmpc_gap.certify.spaces import Permutations, Space
+from nmpc_gap.experiments import _report
+from nmpc_gap.experiments.functions import BENCHMARKS, BenchmarkFunction
 
 __all__ = ["BoundsConfig", "BOUNDS", "Problem", "nmpc_calibration_data", "run"]
 
@@ -172,14 +174,14 @@ def _benchmark_gap_range(f: BenchmarkFunction) -> float:
 
 
 def benchmark_problems() -> list[Problem]:
-    """The six benchmark functions of :data:`nmpc_gap.functions.BENCHMARKS`."""
+    """The six benchmark functions of :data:`nmpc_gap.experiments.functions.BENCHMARKS`."""
     return [Problem(f.name, f.label, f.cost, f.space, f.minimum, _benchmark_gap_range(f))
             for f in BENCHMARKS.values()]
 
 
 def tsp_problem(seed: int, n_nodes: int = 10) -> Problem:
     """The TSP instance of :mod:`nmpc_gap.experiments.tsp` (same node set for ``seed``)."""
-    from . import tsp
+    from nmpc_gap.experiments import tsp
 
     cost = tsp.TourLength(tsp.random_nodes(seed, n_nodes))
     enum = tsp.enumerate_tours(cost)

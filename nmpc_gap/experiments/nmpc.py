@@ -20,7 +20,7 @@ import pathlib
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from . import _report
+from nmpc_gap.experiments import _report
 
 __all__ = ["NMPCConfig", "run"]
 
@@ -55,7 +55,7 @@ def run(
     out_dir: pathlib.Path, *, quick: bool = False, seed: int = 0, progress: bool = True
 ) -> dict[str, Any]:
     """Reproduce Fig. mpc_gap_info; write ``nmpc.md/.json/.png`` and the certificates."""
-    from ..calibration import calibrate, plot_validation, validate
+    from nmpc_gap.calibration import calibrate, plot_validation, validate
 
     timer = _report.Timer()
     out_dir = pathlib.Path(out_dir)
@@ -159,7 +159,7 @@ def run(
             "",
             "Where ours differ from the paper: the paper's shortest-path function S, its "
             "obstacle-edge conventions and its gradient-descent reference are not published; "
-            "ours are documented in `nmpc_gap.distance_field`, `nmpc_gap.arena` and "
+            "ours are documented in `nmpc_gap.arena.distance_field`, `nmpc_gap.arena.scene` and "
             "`nmpc_gap.calibration.reference`. The bound is the maximum of R gaps, so a single "
             "hard environment (e.g. a narrow feasible set the N_p samples barely hit) sets it; "
             "the certificate's `gap_summary` and the JSON show the whole distribution.",

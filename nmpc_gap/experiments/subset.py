@@ -26,11 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from ..functions import get_benchmark
-from ..gap import subset_costs, variance
-from ..percentile import percentile_minimize
-from ..sample_size import samples_needed
-from . import _report
+from nmpc_gap.certify.gap import subset_costs, variance
+from nmpc_gap.certify.percentile import percentile_minimize
+from nmpc_gap.certify.sample_size import samples_needed
+from nmpc_gap.experiments import _report
+from nmpc_gap.experiments.functions import get_benchmark
 
 __all__ = ["SubsetConfig", "grid_points", "run"]
 
@@ -42,7 +42,7 @@ class SubsetConfig:
     """Parameters of the subset study (defaults are the paper's)."""
 
     function: str = "rastrigin2"
-    """Benchmark from :mod:`nmpc_gap.functions` (must be 2-D)."""
+    """Benchmark from :mod:`nmpc_gap.experiments.functions` (must be 2-D)."""
     n_percentile: int = 100
     """``N_p``."""
     fractions: tuple[float, ...] = (1.0, 0.5, 0.25, 0.1, 0.05)

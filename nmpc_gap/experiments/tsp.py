@@ -33,12 +33,12 @@ from typing import Any
 
 import numpy as np
 
-from ..gap import subset_costs, variance
-from ..percentile import percentile_minimize
-from ..sample_size import confidence as theorem_confidence
-from ..sample_size import samples_needed
-from ..spaces import Permutations
-from . import _report
+from nmpc_gap.certify.gap import subset_costs, variance
+from nmpc_gap.certify.percentile import percentile_minimize
+from nmpc_gap.certify.sample_size import confidence as theorem_confidence
+from nmpc_gap.certify.sample_size import samples_needed
+from nmpc_gap.certify.spaces import Permutations
+from nmpc_gap.experiments import _report
 
 __all__ = [
     "TSPConfig",
@@ -82,7 +82,7 @@ class TSPConfig:
     subset: float = 0.1
     """Fraction ``chi`` of ``I_1`` kept in ``D`` (eq. variance)."""
     subset_rule: str = "best"
-    """How ``D`` is chosen from ``I_1`` (see :func:`nmpc_gap.gap.subset_costs`)."""
+    """How ``D`` is chosen from ``I_1`` (see :func:`nmpc_gap.certify.gap.subset_costs`)."""
     confidences: tuple[float, ...] = (0.7, 0.999)
     """Confidences of the two scatter panels (eq. prob_bound_gap with ``epsilon = p``)."""
     n_bound_trials: int = 100

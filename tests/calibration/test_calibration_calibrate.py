@@ -8,10 +8,10 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
+from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC
 from nmpc_gap.calibration import calibrate, run_calibration
-from nmpc_gap.certificates import CertificateError
-from nmpc_gap.mpc import MPCConfig, PercentileMPC
-from nmpc_gap.mpc_certificate import CalibrationCertificate, CertificateMismatchError
+from nmpc_gap.certify.records import CertificateError
+from nmpc_gap.mpc.certificate import CalibrationCertificate, CertificateMismatchError
 
 R = 14
 calibrate_module = importlib.import_module("nmpc_gap.calibration.calibrate")
@@ -136,7 +136,7 @@ def test_failures_are_recorded_and_refused(fast_kwargs, monkeypatch):
 
 
 def test_nan_cost_is_a_failure(fast_kwargs, monkeypatch):
-    from nmpc_gap.mpc import WaypointProblem
+    from nmpc_gap.arena.waypoint import WaypointProblem
 
     real = WaypointProblem.cost
 

@@ -8,8 +8,8 @@ import sys
 
 import numpy as np
 
-from nmpc_gap.cli import main
-from nmpc_gap.mpc import PercentileMPC
+from nmpc_gap.arena.waypoint import PercentileMPC
+from nmpc_gap.commands.main import main
 
 REQUIRED = ("schema_version", "bound", "epsilon", "confidence", "n_environments", "n_samples",
             "config_hash", "failures")
@@ -63,7 +63,7 @@ def test_cli_errors_are_clear(tmp_path, capsys):
 
 
 def test_registration_is_cheap():
-    code = ("import sys; from nmpc_gap.cli import build_parser; build_parser(); "
+    code = ("import sys; from nmpc_gap.commands.main import build_parser; build_parser(); "
             "import nmpc_gap.calibration; "
             "print(sorted(m for m in ('casadi', 'gymnasium', 'matplotlib', 'dask', "
             "'distributed') if m in sys.modules))")
@@ -75,7 +75,7 @@ def test_registration_is_cheap():
 def test_bench_quick_report_shape(monkeypatch):
     import importlib
 
-    bench = importlib.import_module("nmpc_gap.calibration.bench")
+    bench = importlib.import_module("nmpc_gap.bench.calibration")
     fake = {"machine": {"cpu": "x", "cores": "2", "python": "3", "numpy": "2"},
             "available_cpus": 2, "quick": True, "n_environments": 60, "load_before": [1, 1, 1],
             "calibration_seconds_1_worker": 4.0, "calibration_seconds_2_workers": 2.2,

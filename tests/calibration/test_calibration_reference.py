@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from nmpc_gap.arena import Scene, sample_scene
+from nmpc_gap.arena.scene import Scene, sample_scene
+from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC, WaypointProblem
 from nmpc_gap.calibration import nlp
 from nmpc_gap.calibration.reference import (
     ReferenceSettings,
@@ -15,7 +16,6 @@ from nmpc_gap.calibration.reference import (
     project,
     reference_optimum,
 )
-from nmpc_gap.mpc import MPCConfig, PercentileMPC, WaypointProblem
 
 
 def _problems(n: int, seed: int = 3) -> list[WaypointProblem]:

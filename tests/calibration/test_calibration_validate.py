@@ -10,7 +10,7 @@ from scipy import stats
 
 from nmpc_gap.calibration import clopper_pearson, run_calibration, save_validation, validate
 from nmpc_gap.calibration.calibrate import DenseCheckSettings, make_spec
-from nmpc_gap.mpc_certificate import CertificateMismatchError, config_hash
+from nmpc_gap.mpc.certificate import CertificateMismatchError, config_hash
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,12 @@ import pytest
 from scipy import stats
 
 from nmpc_gap import Box, CertificateError, Finite, epsilon_for, percentile_minimize
-from nmpc_gap.aposteriori import SolutionCertificate, certify_solution, percentile_lower_bound
-from nmpc_gap.functions import get_benchmark
+from nmpc_gap.certify.aposteriori import (
+    SolutionCertificate,
+    certify_solution,
+    percentile_lower_bound,
+)
+from nmpc_gap.experiments.functions import get_benchmark
 
 
 def first_coordinate(X):

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from nmpc_gap.arena import (
+from nmpc_gap.arena.scene import (
     GRID_SHAPE,
     WORKSPACE_DIAGONAL,
     WORKSPACE_HIGH,
@@ -23,7 +23,7 @@ from nmpc_gap.arena import (
     barrier,
     sample_scene,
 )
-from nmpc_gap.certificates import CertificateError
+from nmpc_gap.certify.records import CertificateError
 
 TWO_PI = 2 * np.pi
 
@@ -402,9 +402,10 @@ def test_barrier_errors():
 # ------------------------------------------------------------------------------ import hygiene
 def test_core_modules_do_not_import_heavy_packages():
     code = (
-        "import sys; import nmpc_gap.arena, nmpc_gap.distance_field, nmpc_gap.unicycle; "
-        "from nmpc_gap.arena import sample_scene; "
-        "from nmpc_gap.distance_field import distance_field; "
+        "import sys; import nmpc_gap.arena.scene, nmpc_gap.arena.distance_field, "
+        "nmpc_gap.arena.unicycle; "
+        "from nmpc_gap.arena.scene import sample_scene; "
+        "from nmpc_gap.arena.distance_field import distance_field; "
         "distance_field(sample_scene(0))(sample_scene(0).agent_position); "
         "bad = [m for m in ('casadi', 'gymnasium', 'matplotlib') if m in sys.modules]; "
         "print(bad); sys.exit(1 if bad else 0)"
@@ -415,7 +416,7 @@ def test_core_modules_do_not_import_heavy_packages():
 
 def test_obstacle_edge_on_the_workspace_boundary_is_blocked():
     """A zero-width strip between an obstacle and the outside of W is not free space."""
-    from nmpc_gap.distance_field import distance_field
+    from nmpc_gap.arena.distance_field import distance_field
 
     scene = Scene(obstacles=((4, 6),), goals=((0, 0),), agent=(0.0, 0.0, 0.0), others=())
     top_edge = np.array([[1.0142, 1.2]])  # on W's top boundary, above obstacle cell (4, 6)

@@ -3,7 +3,7 @@ import sys
 
 import pytest
 
-from nmpc_gap.cli import main
+from nmpc_gap.commands.main import main
 
 
 def test_plan_sample_size(capsys):
@@ -46,7 +46,7 @@ def test_version(flag, capsys):
 
 
 def test_bench_core_quick_runs_and_reports_its_floor():
-    from nmpc_gap import bench_core
+    from nmpc_gap.bench import core as bench_core
 
     res = bench_core.run(quick=True, repeats=100, batch_trials=4, batch_repeats=20)
     for mode in ("single", "batched"):

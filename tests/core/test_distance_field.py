@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nmpc_gap.arena import Scene, sample_scene
-from nmpc_gap.distance_field import DistanceField, distance_field, lattice_offsets
+from nmpc_gap.arena.distance_field import DistanceField, distance_field, lattice_offsets
+from nmpc_gap.arena.scene import Scene, sample_scene
 
 LOW = np.array([-1.6, -1.2])
 HIGH = np.array([1.6, 1.2])

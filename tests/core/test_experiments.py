@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from nmpc_gap import samples_needed
-from nmpc_gap.cli import main
 from nmpc_gap.commands import reproduce
+from nmpc_gap.commands.main import main
 from nmpc_gap.experiments import _report
 from nmpc_gap.experiments.tsp import TourLength, all_tours, enumerate_tours, tour_lengths
 
@@ -222,9 +222,10 @@ def test_all_runs_available_targets_and_skips_missing(tmp_path, monkeypatch, cap
 
 def test_heavy_imports_are_lazy():
     code = (
-        "import sys, nmpc_gap.cli, nmpc_gap.commands.reproduce, nmpc_gap.experiments.tsp, "
+        "import sys, nmpc_gap.commands.main, nmpc_gap.commands.reproduce, "
+        "nmpc_gap.experiments.tsp, "
         "nmpc_gap.experiments.benchmarks, nmpc_gap.experiments.subset; "
-        "nmpc_gap.cli.build_parser(); "
+        "nmpc_gap.commands.main.build_parser(); "
         "print(sorted(m for m in ('matplotlib', 'tqdm') if m in sys.modules))"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

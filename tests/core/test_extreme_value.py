@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from nmpc_gap import Box, CertificateError, percentile_minimize, percentile_minimize_batch
-from nmpc_gap.extreme_value import (
+from nmpc_gap.certify.extreme_value import (
     ExtremeValueGapCertificate,
     MinimumInterval,
     evt_bound_gap,
@@ -17,7 +17,7 @@ from nmpc_gap.extreme_value import (
     minimum_lower_bounds,
     tail_index,
 )
-from nmpc_gap.functions import get_benchmark
+from nmpc_gap.experiments.functions import get_benchmark
 
 
 def test_factor_formula_and_inverse():

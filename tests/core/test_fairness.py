@@ -14,7 +14,7 @@ from nmpc_gap import (
     percentile_minimize,
     percentile_minimize_batch,
 )
-from nmpc_gap.fairness import (
+from nmpc_gap.certify.fairness import (
     FairnessEstimate,
     FairnessWarning,
     check_fairness,
@@ -22,8 +22,8 @@ from nmpc_gap.fairness import (
     estimate_p,
     estimate_p_batch,
 )
-from nmpc_gap.functions import get_benchmark
-from nmpc_gap.gap import subset_costs, variance
+from nmpc_gap.certify.gap import subset_costs, variance
+from nmpc_gap.experiments.functions import get_benchmark
 
 
 def test_clopper_pearson_lower_values():

@@ -10,8 +10,8 @@ from nmpc_gap import (
     percentile_minimize,
     percentile_minimize_batch,
 )
-from nmpc_gap.functions import get_benchmark
-from nmpc_gap.gap import _variance_rows, subset_costs, variance
+from nmpc_gap.certify.gap import _variance_rows, subset_costs, variance
+from nmpc_gap.experiments.functions import get_benchmark
 
 
 def test_variance_matches_brute_force():
@@ -136,7 +136,7 @@ def _adversarial_cases(seed=0):
 
 
 def test_shortcut_bound_equals_the_full_variance_maximum():
-    from nmpc_gap.gap import _bound
+    from nmpc_gap.certify.gap import _bound
 
     for d, v in _adversarial_cases():
         exact = _full_max(v, d)
@@ -149,7 +149,7 @@ def g_shuffle(d):
 
 
 def test_row_bounds_equal_the_full_variance_maximum():
-    from nmpc_gap.gap import _row_bounds
+    from nmpc_gap.certify.gap import _row_bounds
 
     cases = list(_adversarial_cases(1))
     for k in range(1, 12):  # rows of one subset size stacked, every branch in one call

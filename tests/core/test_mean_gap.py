@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from nmpc_gap import CertificateError, RepeatedGapCertificate
-from nmpc_gap.mean_gap import MeanGapCertificate, mean_gap_bound
+from nmpc_gap.certify.mean_gap import MeanGapCertificate, mean_gap_bound
 
 
 def test_formulas():
@@ -104,7 +104,7 @@ def test_bounds_experiment_quick(tmp_path):
     """`nmpc-gap reproduce bounds --quick` writes its section, numbers and figure."""
     import json
 
-    from nmpc_gap.cli import main
+    from nmpc_gap.commands.main import main
 
     assert main(["reproduce", "bounds", "--quick", "--no-progress", "--out", str(tmp_path)]) == 0
     md = (tmp_path / "bounds.md").read_text()

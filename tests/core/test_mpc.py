@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from nmpc_gap import CertificateError
-from nmpc_gap.arena import Scene, SceneDistribution, barrier, sample_scene
-from nmpc_gap.mpc import MPCConfig, PercentileMPC, WaypointProblem
-from nmpc_gap.mpc_certificate import CalibrationCertificate, CertificateMismatchError, config_hash
-from nmpc_gap.unicycle import U_HIGH, U_LOW, lyapunov_control, unicycle_step
+from nmpc_gap.arena.scene import Scene, SceneDistribution, barrier, sample_scene
+from nmpc_gap.arena.unicycle import U_HIGH, U_LOW, lyapunov_control, unicycle_step
+from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC, WaypointProblem
+from nmpc_gap.mpc.certificate import CalibrationCertificate, CertificateMismatchError, config_hash
 
 
 def _reference_rollout(state, W, horizon):

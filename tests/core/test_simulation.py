@@ -1,4 +1,4 @@
-"""Closed-loop simulation (nmpc_gap.simulation), the GIF writer and ``nmpc-gap simulate``."""
+"""Closed-loop simulation (nmpc_gap.arena.simulation), the GIF writer and ``nmpc-gap simulate``."""
 
 from __future__ import annotations
 
@@ -13,11 +13,8 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from nmpc_gap.arena import Scene  # noqa: E402
-from nmpc_gap.cli import main  # noqa: E402
-from nmpc_gap.mpc import MPCConfig, PercentileMPC  # noqa: E402
-from nmpc_gap.mpc_certificate import CalibrationCertificate, config_hash  # noqa: E402
-from nmpc_gap.simulation import (  # noqa: E402
+from nmpc_gap.arena.scene import Scene  # noqa: E402
+from nmpc_gap.arena.simulation import (  # noqa: E402
     SUMMARY_KEYS,
     EpisodeResult,
     episode_seeds,
@@ -25,6 +22,9 @@ from nmpc_gap.simulation import (  # noqa: E402
     run_episode,
     simulate,
 )
+from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC  # noqa: E402
+from nmpc_gap.commands.main import main  # noqa: E402
+from nmpc_gap.mpc.certificate import CalibrationCertificate, config_hash  # noqa: E402
 
 REQUIRED_KEYS = {"episodes", "success_rate", "obstacle_entries", "agent_collisions",
                  "fallback_collisions", "fallbacks", "mean_steps_to_goal", "step_time_ms"}
@@ -173,7 +173,7 @@ def test_reliability_smoke(coverage_check):
 def test_gif_is_written(tmp_path):
     from PIL import Image
 
-    from nmpc_gap.animation import save_episode_gif
+    from nmpc_gap.arena.animation import save_episode_gif
 
     env = make_env()
     r = run_episode(PercentileMPC(), env, seed=episode_seeds(0, 1)[0], record=True,
@@ -194,7 +194,7 @@ def test_gif_is_written(tmp_path):
 
 
 def test_frame_indices():
-    from nmpc_gap.animation import frame_indices
+    from nmpc_gap.arena.animation import frame_indices
 
     assert frame_indices(10, 3).tolist() == [0, 3, 6, 9, 10]
     idx = frame_indices(1500, 3, 300)
@@ -269,8 +269,9 @@ def test_cli_bad_arguments(capsys):
 
 
 def test_imports_stay_light():
-    code = ("import sys, nmpc_gap.simulation, nmpc_gap.animation, nmpc_gap.cli; "
-            "nmpc_gap.cli.build_parser(); "
+    code = ("import sys, nmpc_gap.arena.simulation, nmpc_gap.arena.animation, "
+            "nmpc_gap.commands.main; "
+            "nmpc_gap.commands.main.build_parser(); "
             "bad = [m for m in ('gymnasium', 'matplotlib') if m in sys.modules]; "
             "print(','.join(bad))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

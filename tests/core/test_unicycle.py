@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from nmpc_gap.unicycle import (
+from nmpc_gap.arena.unicycle import (
     DT,
     ROBOT_RADIUS,
     U_HIGH,

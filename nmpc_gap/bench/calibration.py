@@ -68,11 +68,10 @@ def parallel_ceiling(workers: int = 2, repeats: int = 5) -> float:
 
 def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
     """Time calibration (1 and 2 workers) and validation (2 workers); return the figures."""
-    from nmpc_gap.benchmarking import machine_info
-
-    from .calibrate import run_calibration
-    from .executors import available_cpus
-    from .validate import validate
+    from nmpc_gap.bench.timing import machine_info
+    from nmpc_gap.calibration.calibrate import run_calibration
+    from nmpc_gap.calibration.executors import available_cpus
+    from nmpc_gap.calibration.validate import validate
 
     n_env = 60 if quick else 459
     n_val = 100 if quick else 2000
@@ -129,7 +128,7 @@ def _fmt_load(v: list[float] | None) -> str:
 
 def report(res: dict[str, Any]) -> str:
     """Markdown summary of :func:`run`."""
-    from nmpc_gap.benchmarking import markdown_table
+    from nmpc_gap.bench.timing import markdown_table
 
     n = res["n_environments"]
     rows = [

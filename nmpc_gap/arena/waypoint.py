@@ -35,9 +35,9 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import as_generator, check_positive_int
-from ._version import __version__
-from .arena import (
+from nmpc_gap._version import __version__
+from nmpc_gap.arena.distance_field import distance_field
+from nmpc_gap.arena.scene import (
     EDGE_TOLERANCE,
     WORKSPACE_HIGH,
     WORKSPACE_LOW,
@@ -45,11 +45,12 @@ from .arena import (
     SceneDistribution,
     barrier,
 )
-from .distance_field import distance_field
-from .mpc_certificate import CalibrationCertificate, config_hash
-from .percentile import PercentileResult, percentile_minimize
-from .spaces import Annulus
-from .unicycle import DT, U_HIGH, U_LOW
+from nmpc_gap.arena.unicycle import DT, U_HIGH, U_LOW
+from nmpc_gap.certify._validation import as_generator, check_positive_int
+from nmpc_gap.certify.percentile import percentile_minimize
+from nmpc_gap.certify.spaces import Annulus
+from nmpc_gap.mpc.certificate import CalibrationCertificate, config_hash
+from nmpc_gap.mpc.solution import MPCSolution
 
 __all__ = ["MPCConfig", "WaypointProblem", "MPCSolution", "PercentileMPC", "PREDICTIONS"]
 
@@ -82,7 +83,7 @@ def _layout(scene: Scene) -> _Layout:
 
 @functools.cache
 def _numba_lattice() -> Any:
-    from ._mpc_numba import lattice_values
+    from nmpc_gap.arena._numba import lattice_values
 
     return lattice_values
 
@@ -91,7 +92,7 @@ def _numba_lattice() -> Any:
 def _numba_kernel() -> Any:
     """The compiled feasibility kernel, or None when numba is not installed."""
     try:
-        from ._mpc_numba import feasible_kernel
+        from nmpc_gap.arena._numba import feasible_kernel
     except ImportError:
         return None
     return feasible_kernel
@@ -187,7 +188,7 @@ def _rollout_numpy(
     """Rollout positions ``(H, 2, n)`` (x row, y row per step); see :meth:`WaypointProblem.rollout`.
 
     The operation order is mirrored exactly by the optional compiled kernel
-    (:mod:`nmpc_gap._mpc_numba`), so both give the same floating-point results.
+    (:mod:`nmpc_gap.arena._numba`), so both give the same floating-point results.
     """
     n = wx.shape[0]
     vmax, wmax = float(U_HIGH[0]) * dt, float(U_HIGH[1]) * dt
@@ -376,40 +377,6 @@ class WaypointProblem:
             [(dx * cos_t + dy * sin_t) * c.linear_gain, (dy * cos_t - dx * sin_t) * c.angular_gain]
         )
         return np.clip(u, U_LOW, U_HIGH, out=u)
-
-
-@dataclass(frozen=True, eq=False)
-class MPCSolution:
-    """One control step of :class:`PercentileMPC`.
-
-    Attributes
-    ----------
-    waypoint : ndarray (2,)
-        Chosen waypoint ``w*_k`` (the robot's own position for a fallback).
-    control : ndarray (2,)
-        Input ``(v, omega)`` to apply, inside ``U``.
-    cost : float
-        ``J(w*)`` (``infeasible_cost`` when no sample was feasible).
-    feasible : bool
-        Whether ``w*`` satisfies the rollout constraints.
-    fallback : bool
-        True when no sampled waypoint was feasible and "stop and turn" was returned.
-    result : PercentileResult
-        The sampled waypoints and their costs (``I_1``).
-    gap_bound, epsilon, confidence : float or None
-        From an attached calibration certificate: ``J(w*) - J* <= gap_bound`` with probability
-        ``1 - epsilon`` at the certificate's ``confidence`` (Theorem 3); None without one.
-    """
-
-    waypoint: np.ndarray
-    control: np.ndarray
-    cost: float
-    feasible: bool
-    fallback: bool
-    result: PercentileResult
-    gap_bound: float | None = None
-    epsilon: float | None = None
-    confidence: float | None = None
 
 
 @dataclass

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import sample_size
-from ._records import trusted
-from ._validation import as_generator, check_costs, check_positive_int
-from .spaces import Space
+from nmpc_gap.certify import sample_size
+from nmpc_gap.certify._records import trusted
+from nmpc_gap.certify._validation import as_generator, check_costs, check_positive_int
+from nmpc_gap.certify.spaces import Space
 
 _NO_DEFAULTS: dict = {}
 

@@ -26,12 +26,17 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ._validation import as_generator, check_costs, check_positive_int, check_probability
-from .binomial import clopper_pearson_lower
-from .certificates import SerializableCertificate
-from .gap import SUBSET_RULES, subset_costs, variance
-from .percentile import CostFunction, PercentileBatch, PercentileResult
-from .spaces import Space
+from nmpc_gap.certify._validation import (
+    as_generator,
+    check_costs,
+    check_positive_int,
+    check_probability,
+)
+from nmpc_gap.certify.binomial import clopper_pearson_lower
+from nmpc_gap.certify.gap import SUBSET_RULES, subset_costs, variance
+from nmpc_gap.certify.percentile import CostFunction, PercentileBatch, PercentileResult
+from nmpc_gap.certify.records import SerializableCertificate
+from nmpc_gap.certify.spaces import Space
 
 __all__ = [
     "FairnessWarning",
@@ -267,7 +272,7 @@ def estimate_p_batch(
     For ``"best"`` and ``"all"`` the subset equals the one :func:`nmpc_gap.bound_gap_batch`
     uses; for ``"random"`` a fresh random subset per trial is drawn (same law, other draw)
     unless ``subsets`` gives the sorted subset costs ``(T, |D|)`` to use (e.g. the very subsets
-    of a ``bound_gap_batch`` call, rebuilt with :func:`nmpc_gap.gap.subset_costs`).
+    of a ``bound_gap_batch`` call, rebuilt with :func:`nmpc_gap.certify.gap.subset_costs`).
     """
     if not isinstance(batch, PercentileBatch):
         raise TypeError(f"batch must be a PercentileBatch, got {type(batch).__name__}")

@@ -1,6 +1,7 @@
 """Closed-loop simulation of the percentile MPC in ``nmpc_gap/UnicycleGrid-v0``.
 
-:func:`run_episode` runs one episode of a :class:`~nmpc_gap.mpc.PercentileMPC` in the Gymnasium
+:func:`run_episode` runs one episode of a :class:`~nmpc_gap.arena.waypoint.PercentileMPC` in the
+Gymnasium
 environment and returns an :class:`EpisodeResult`; :func:`simulate` runs many seeded episodes and
 aggregates them into a :class:`SimulationSummary` (what ``nmpc-gap simulate`` prints and writes as
 JSON). Gymnasium is imported inside the functions, so ``import nmpc_gap`` stays light.
@@ -54,13 +55,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .arena import Scene
-from .mpc import MPCConfig, PercentileMPC
+from nmpc_gap.arena.scene import Scene
+from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     import gymnasium as gym
 
-    from .mpc_certificate import CalibrationCertificate
+    from nmpc_gap.mpc.certificate import CalibrationCertificate
 
 __all__ = [
     "COLLISION_DISTANCE",
@@ -509,7 +510,7 @@ def run_episode(
         Episode seed; spawned into the environment's reset seed and the MPC's generator.
     record : bool
         Keep an :class:`EpisodeRecording` (poses, samples, costs, chosen waypoints per step)
-        for :func:`nmpc_gap.animation.save_episode_gif`.
+        for :func:`nmpc_gap.arena.animation.save_episode_gif`.
     max_steps : int, optional
         Stop (as truncated) after this many steps even if the environment's time limit is longer.
     index : int, optional
@@ -648,12 +649,12 @@ def build_controller(
 
     With a certificate path (or object) and no ``config``, the controller is configured as the
     certificate says (:meth:`PercentileMPC.from_certificate`); with both, ``config`` must match
-    the certificate (otherwise :class:`~nmpc_gap.mpc_certificate.CertificateMismatchError`, a
+    the certificate (otherwise :class:`~nmpc_gap.mpc.certificate.CertificateMismatchError`, a
     ``ValueError``, names the differing fields). Without a certificate the controller's scene
     distribution is the environment's (from ``env_kwargs``).
     """
-    from .arena import SceneDistribution
-    from .mpc_certificate import CalibrationCertificate
+    from nmpc_gap.arena.scene import SceneDistribution
+    from nmpc_gap.mpc.certificate import CalibrationCertificate
 
     if config is not None and not isinstance(config, MPCConfig):
         raise TypeError(f"config must be an MPCConfig, got {type(config).__name__}")

@@ -21,7 +21,7 @@ import os
 
 import numpy as np
 
-from .simulation import EpisodeRecording, EpisodeResult
+from nmpc_gap.arena.simulation import EpisodeRecording, EpisodeResult
 
 __all__ = ["save_episode_gif", "frame_indices"]
 
@@ -71,7 +71,7 @@ def save_episode_gif(
     Parameters
     ----------
     episode : EpisodeResult or EpisodeRecording
-        From :func:`nmpc_gap.simulation.run_episode` with ``record=True``.
+        From :func:`nmpc_gap.arena.simulation.run_episode` with ``record=True``.
     path : path-like
         Output file (``.gif``); parent directories are created.
     fps : float, optional

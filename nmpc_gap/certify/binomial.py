@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import check_positive_int, check_probability
+from nmpc_gap.certify._validation import check_positive_int, check_probability
 
 __all__ = ["clopper_pearson", "clopper_pearson_lower", "clopper_pearson_upper"]
 

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import check_positive_int
+from nmpc_gap.certify._validation import check_positive_int
 
 __all__ = [
     "DT",

@@ -14,7 +14,7 @@ import json
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from .certificates import CertificateError, SerializableCertificate
+from nmpc_gap.certify.records import CertificateError, SerializableCertificate
 
 __all__ = [
     "CalibrationCertificate",

@@ -18,7 +18,8 @@ def trusted(cls: type[T], defaults: dict[str, Any], **fields: Any) -> T:
     """An instance of frozen dataclass ``cls`` from already validated fields, without ``__init__``.
 
     A frozen dataclass's ``__init__`` sets each field through ``object.__setattr__`` (about
-    3 us for :class:`~nmpc_gap.gap.GapCertificate`, 5 % of a benchmark-table trial); this fills
+    3 us for :class:`~nmpc_gap.certify.gap.GapCertificate`, 5 % of a benchmark-table trial); this
+    fills
     ``__dict__`` at once. ``defaults`` (from :func:`field_defaults`) completes the fields the
     caller leaves out, so the instance is the one ``cls(**fields)`` would give.
     """

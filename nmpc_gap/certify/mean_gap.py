@@ -23,8 +23,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ._validation import check_probability
-from .certificates import SerializableCertificate
+from nmpc_gap.certify._validation import check_probability
+from nmpc_gap.certify.records import SerializableCertificate
 
 __all__ = ["MEAN_GAP_METHODS", "MeanGapCertificate", "mean_gap_bound"]
 

@@ -1,7 +1,9 @@
-"""Optional compiled kernel for :meth:`nmpc_gap.mpc.WaypointProblem.feasible` (numba).
+"""Optional compiled kernel for :meth:`nmpc_gap.arena.waypoint.WaypointProblem.feasible` (numba).
 
-It fuses the waypoint's own free-space test, the rollout of :func:`nmpc_gap.mpc._rollout_numpy`
-and the barrier test of :func:`nmpc_gap.arena.barrier` (``h >= 0`` at every step) into one loop
+It fuses the waypoint's own free-space test, the rollout of
+:func:`nmpc_gap.arena.waypoint._rollout_numpy`
+and the barrier test of :func:`nmpc_gap.arena.scene.barrier` (``h >= 0`` at every step) into one
+loop
 over waypoints, with the
 same floating-point operations in the same order, so it returns the same feasibility mask as
 the numpy path (checked by the test suite on many random problems). The numpy path is the
@@ -52,7 +54,7 @@ def _in_obstacle(
     tol_x: float,
     tol_y: float,
 ) -> bool:
-    """:meth:`nmpc_gap.arena.Scene.in_obstacle` for one point, same arithmetic."""
+    """:meth:`nmpc_gap.arena.scene.Scene.in_obstacle` for one point, same arithmetic."""
     if not (low_x <= x <= high_x and low_y <= y <= high_y):
         return False
     rows = pad.shape[0] - 2
@@ -133,7 +135,8 @@ def lattice_values(
     fill: float,  # cost where not ok
     out: np.ndarray,  # (n,) float
 ) -> None:
-    """``S`` where ``ok`` else ``fill``: :meth:`nmpc_gap.distance_field.DistanceField.__call__`
+    """``S`` where ``ok`` else ``fill``:
+    :meth:`nmpc_gap.arena.distance_field.DistanceField.__call__`
     (bilinear on the lattice, clipped to W) with the same arithmetic, for finite points."""
     x0, y0, x1, y1, sx, sy = grid[0], grid[1], grid[2], grid[3], grid[4], grid[5]
     ny, nx = values.shape

@@ -22,14 +22,14 @@ from typing import Any
 
 import numpy as np
 
-from .benchmarking import machine_info, markdown_table
-from .mpc import MPCConfig, PercentileMPC, _numba_kernel
+from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC, _numba_kernel
+from nmpc_gap.bench.timing import machine_info, markdown_table
 
 TARGET_MS = 0.2
 
 
 def _states(n_episodes: int, seed: int, max_steps: int) -> list[tuple[Any, np.ndarray, np.ndarray]]:
-    from .simulation import episode_seeds, make_env, run_episode
+    from nmpc_gap.arena.simulation import episode_seeds, make_env, run_episode
 
     env = make_env()
     mpc = PercentileMPC(MPCConfig())
@@ -44,7 +44,7 @@ def _states(n_episodes: int, seed: int, max_steps: int) -> list[tuple[Any, np.nd
 
 def run(*, quick: bool = False, n_episodes: int = 5, seed: int = 0) -> dict[str, Any]:
     """Time the percentile MPC (numpy / numba) and an IPOPT NMPC on the same closed-loop states."""
-    from .calibration.nlp import IpoptSettings, get_refiner
+    from nmpc_gap.calibration.nlp import IpoptSettings, get_refiner
 
     states = _states(1 if quick else n_episodes, seed, 60 if quick else 400)
     kernels = ["numpy"] + (["numba"] if _numba_kernel() is not None else [])

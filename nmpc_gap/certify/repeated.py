@@ -14,9 +14,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from . import sample_size
-from ._validation import check_positive_int, check_probability
-from .certificates import SerializableCertificate
+from nmpc_gap.certify import sample_size
+from nmpc_gap.certify._validation import check_positive_int, check_probability
+from nmpc_gap.certify.records import SerializableCertificate
 
 __all__ = ["RepeatedGapCertificate"]
 

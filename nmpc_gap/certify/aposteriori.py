@@ -20,12 +20,17 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from . import sample_size
-from ._validation import as_generator, check_costs, check_positive_int, check_probability
-from .binomial import clopper_pearson_upper
-from .certificates import SerializableCertificate
-from .percentile import CostFunction
-from .spaces import Space
+from nmpc_gap.certify import sample_size
+from nmpc_gap.certify._validation import (
+    as_generator,
+    check_costs,
+    check_positive_int,
+    check_probability,
+)
+from nmpc_gap.certify.binomial import clopper_pearson_upper
+from nmpc_gap.certify.percentile import CostFunction
+from nmpc_gap.certify.records import SerializableCertificate
+from nmpc_gap.certify.spaces import Space
 
 __all__ = ["SolutionCertificate", "certify_solution", "percentile_lower_bound"]
 
@@ -137,7 +142,7 @@ def certify_solution(
     --------
     >>> import numpy as np
     >>> from nmpc_gap import Box
-    >>> from nmpc_gap.aposteriori import certify_solution
+    >>> from nmpc_gap.certify.aposteriori import certify_solution
     >>> cert = certify_solution(lambda X: (X**2).sum(1), Box([-1, -1], [1, 1]), [0.0, 0.0],
     ...                         299, confidence=0.95, rng=0)
     >>> cert.n_better, round(cert.percentile, 3)

@@ -12,7 +12,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from ._version import __version__
+from nmpc_gap._version import __version__
 
 SUBCOMMANDS = ("plan", "simulate", "calibrate", "validate", "reproduce", "bench")
 

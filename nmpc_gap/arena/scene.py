@@ -38,9 +38,9 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ._validation import as_generator, check_positive_int
-from .certificates import CertificateError, SerializableCertificate
-from .unicycle import wrap_angle
+from nmpc_gap.arena.unicycle import wrap_angle
+from nmpc_gap.certify._validation import as_generator, check_positive_int
+from nmpc_gap.certify.records import CertificateError, SerializableCertificate
 
 __all__ = [
     "WORKSPACE_LOW",
@@ -333,7 +333,7 @@ class Scene(SerializableCertificate):
         A point on an obstacle edge that borders a free cell, a goal or the outside of ``W`` is
         *not* in the obstacle (a robot may drive along the edge); a point on the edge shared by
         two obstacle cells is. (On the border of ``W`` beside an obstacle a point is not in the
-        obstacle; :mod:`nmpc_gap.distance_field` closes that zero-width corridor for paths.)
+        obstacle; :mod:`nmpc_gap.arena.distance_field` closes that zero-width corridor for paths.)
         """
         P = _as_points("points", points)
         pad, _ = self._padded_masks

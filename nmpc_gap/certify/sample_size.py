@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from ._validation import check_positive_int, check_probability
+from nmpc_gap.certify._validation import check_positive_int, check_probability
 
 __all__ = ["confidence", "samples_needed", "epsilon_for"]
 

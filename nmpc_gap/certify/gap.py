@@ -17,18 +17,24 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from . import sample_size
-from ._records import field_defaults, trusted
-from ._validation import (
+from nmpc_gap.certify import sample_size
+from nmpc_gap.certify._records import field_defaults, trusted
+from nmpc_gap.certify._validation import (
     NAN_POLICIES,
     as_generator,
     check_costs,
     check_positive_int,
     check_probability,
 )
-from .certificates import SerializableCertificate
-from .percentile import _NO_DEFAULTS, CostFunction, PercentileBatch, PercentileResult, _select
-from .spaces import Space
+from nmpc_gap.certify.percentile import (
+    _NO_DEFAULTS,
+    CostFunction,
+    PercentileBatch,
+    PercentileResult,
+    _select,
+)
+from nmpc_gap.certify.records import SerializableCertificate
+from nmpc_gap.certify.spaces import Space
 
 __all__ = [
     "SUBSET_RULES",
@@ -210,7 +216,7 @@ class GapCertificate(SerializableCertificate):
     p_hat, p_lower : float or None
         Only with ``bound_gap(..., reference_value=J*)``: held-out estimate of ``p`` (eq.
         min_prob) and its one-sided Clopper-Pearson lower bound at ``p_confidence`` (see
-        :mod:`nmpc_gap.fairness`); ``epsilon < p_lower`` supports Assumption fairness.
+        :mod:`nmpc_gap.certify.fairness`); ``epsilon < p_lower`` supports Assumption fairness.
     p_confidence, reference_value : float or None
         Level of ``p_lower`` and the reference optimum used for the estimate.
     fairness_samples : int or None
@@ -423,8 +429,8 @@ def bound_gap(
         ``p`` (eq. min_prob) for this run's ``D`` is estimated on ``fairness_samples`` held-out
         uniform samples, drawn after and separately from the ``N_v`` verification samples (so
         the bound itself is the same as without it); ``p_hat``/``p_lower`` are stored on the
-        certificate and :class:`nmpc_gap.fairness.FairnessWarning` is issued when
-        ``epsilon >= p_lower`` (see :mod:`nmpc_gap.fairness`).
+        certificate and :class:`nmpc_gap.certify.fairness.FairnessWarning` is issued when
+        ``epsilon >= p_lower`` (see :mod:`nmpc_gap.certify.fairness`).
     fairness_samples : int, optional
         Held-out samples for that estimate (default: ``n_samples``).
     fairness_confidence : float in (0, 1), optional
@@ -440,7 +446,7 @@ def bound_gap(
     if not isinstance(result, PercentileResult):
         raise TypeError(f"result must be a PercentileResult, got {type(result).__name__}")
     if reference_value is not None:
-        from . import fairness
+        from nmpc_gap.certify import fairness
 
         true_gap = fairness._check_gap(result.cost, reference_value)
         n_f = (

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .spaces import Box
+from nmpc_gap.certify.spaces import Box
 
 __all__ = [
     "BenchmarkFunction",

@@ -62,8 +62,8 @@ from typing import Any
 
 import numpy as np
 
-from ._validation import check_positive_int
-from .arena import WORKSPACE_DIAGONAL, WORKSPACE_HIGH, WORKSPACE_LOW, Scene, cell_size
+from nmpc_gap.arena.scene import WORKSPACE_DIAGONAL, WORKSPACE_HIGH, WORKSPACE_LOW, Scene, cell_size
+from nmpc_gap.certify._validation import check_positive_int
 
 __all__ = [
     "DEFAULT_SUBDIVISIONS",

@@ -37,10 +37,15 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from ._validation import as_generator, check_costs, check_positive_int, check_probability
-from .certificates import SerializableCertificate
-from .percentile import CostFunction, PercentileBatch, PercentileResult
-from .spaces import Space
+from nmpc_gap.certify._validation import (
+    as_generator,
+    check_costs,
+    check_positive_int,
+    check_probability,
+)
+from nmpc_gap.certify.percentile import CostFunction, PercentileBatch, PercentileResult
+from nmpc_gap.certify.records import SerializableCertificate
+from nmpc_gap.certify.spaces import Space
 
 __all__ = [
     "TAIL_INDEX_RULES",

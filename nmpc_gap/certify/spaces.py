@@ -14,7 +14,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from ._validation import as_generator, check_positive_int
+from nmpc_gap.certify._validation import as_generator, check_positive_int
 
 __all__ = ["Space", "Box", "Annulus", "Permutations", "Finite"]
 
