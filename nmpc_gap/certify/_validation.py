@@ -11,6 +11,9 @@ import numpy as np
 __all__ = [
     "check_probability",
     "check_positive_int",
+    "check_real",
+    "check_positive_float",
+    "check_nonnegative_float",
     "as_generator",
     "check_costs",
 ]
@@ -43,6 +46,43 @@ def check_positive_int(name: str, value: Any, *, minimum: int = 1) -> int:
     if v < minimum:
         raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
     return v
+
+
+def check_real(
+    name: str, value: Any, *, low: float | None = None, high: float | None = None,
+    low_open: bool = False, high_open: bool = False,
+) -> float:
+    """Return ``value`` as a finite float within the stated limits, else raise naming ``name``.
+
+    ``low`` / ``high`` are the limits (None: unbounded); ``*_open`` makes a limit strict.
+    Booleans, strings and complex numbers are refused with a TypeError.
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {value!r}")
+    v = float(value)
+    ok = math.isfinite(v)
+    if ok and low is not None:
+        ok = v > low if low_open else v >= low
+    if ok and high is not None:
+        ok = v < high if high_open else v <= high
+    if not ok:
+        parts = ["finite"]
+        if low is not None:
+            parts.append(f"{'>' if low_open else '>='} {low:g}")
+        if high is not None:
+            parts.append(f"{'<' if high_open else '<='} {high:g}")
+        raise ValueError(f"{name} must be {' and '.join(parts)}, got {value!r}")
+    return v
+
+
+def check_positive_float(name: str, value: Any) -> float:
+    """``value`` as a finite float > 0 (``check_real(name, value, low=0, low_open=True)``)."""
+    return check_real(name, value, low=0.0, low_open=True)
+
+
+def check_nonnegative_float(name: str, value: Any) -> float:
+    """``value`` as a finite float >= 0."""
+    return check_real(name, value, low=0.0)
 
 
 def as_generator(
