@@ -26,10 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from nmpc_gap.bench.timing import machine_info, markdown_table, time_call
+from nmpc_gap.bench.timing import machine_info, time_call
 from nmpc_gap.certify.gap import bound_gap, bound_gap_batch, certified_minimize
 from nmpc_gap.certify.percentile import percentile_minimize, percentile_minimize_batch
 from nmpc_gap.experiments.functions import get_benchmark
+from nmpc_gap.reporting import markdown_table
 
 PAPER_MS_PER_TRIAL = 5.18
 

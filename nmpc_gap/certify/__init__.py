@@ -4,13 +4,14 @@
 - :mod:`.binomial` -- Clopper-Pearson intervals and the order-statistic confidence;
 - :mod:`.spaces` -- the decision spaces (boxes, annuli, permutations, finite sets);
 - :mod:`.percentile` -- percentile optimisation (Theorem 1);
-- :mod:`.subsets` -- the subset ``V(s)`` and the differences ``D`` shared by Theorem 2 and the
-  fairness estimate;
+- :mod:`.subsets` -- the subset ``D`` of ``I_1`` and the variance function ``V(s)`` (eq.
+  variance), shared by Theorem 2 and the fairness estimate;
 - :mod:`.gap` -- the optimality-gap bound by a second round of sampling (Theorem 2);
 - :mod:`.repeated` -- the bound over repeated problems (Theorem 3, rank-k form);
 - :mod:`.fairness`, :mod:`.aposteriori`, :mod:`.extreme_value`, :mod:`.mean_gap` -- the other
   bounds and diagnostics;
-- :mod:`.records` -- the JSON record base class every certificate derives from.
+- :mod:`.records` -- the record base class every certificate derives from (JSON schema derived
+  from the dataclass fields) and the package's one JSON form for numbers (:func:`.to_jsonable`).
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ The candidate must not depend on the ``N`` samples (draw them after ``x`` is fix
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
@@ -29,7 +29,7 @@ from nmpc_gap.certify._validation import (
 )
 from nmpc_gap.certify.binomial import clopper_pearson_upper
 from nmpc_gap.certify.percentile import CostFunction
-from nmpc_gap.certify.records import SerializableCertificate
+from nmpc_gap.certify.records import NOT_SERIALISED, SerializableCertificate
 from nmpc_gap.certify.spaces import Space
 
 __all__ = ["SolutionCertificate", "certify_solution", "percentile_lower_bound"]
@@ -74,18 +74,10 @@ class SolutionCertificate(SerializableCertificate):
     n_better: int
     n_ties: int
     solution_cost: float
-    x: np.ndarray | None = None
+    x: np.ndarray | None = field(default=None, metadata=NOT_SERIALISED)
 
     KIND: ClassVar[str] = "nmpc_gap.SolutionCertificate"
     SCHEMA_VERSION: ClassVar[int] = 1
-    _SCHEMA: ClassVar[dict[str, str]] = {
-        "percentile": "float",
-        "confidence": "float",
-        "n_samples": "int",
-        "n_better": "int",
-        "n_ties": "int",
-        "solution_cost": "float",
-    }
 
     @property
     def epsilon(self) -> float:

@@ -40,10 +40,16 @@ import numpy as np
 from nmpc_gap.certify._validation import (
     as_generator,
     check_costs,
+    check_positive_float,
     check_positive_int,
     check_probability,
 )
-from nmpc_gap.certify.percentile import CostFunction, PercentileBatch, PercentileResult
+from nmpc_gap.certify.percentile import (
+    CostFunction,
+    PercentileBatch,
+    PercentileResult,
+    sample_rows,
+)
 from nmpc_gap.certify.records import SerializableCertificate
 from nmpc_gap.certify.spaces import Space
 
@@ -80,10 +86,7 @@ def _check_alpha(alpha: Any, dim: int | None = None) -> float:
     if isinstance(alpha, bool) or not isinstance(alpha, numbers.Real):
         raise TypeError(f"alpha must be a positive number or one of {TAIL_INDEX_RULES}, "
                         f"got {alpha!r}")
-    a = float(alpha)
-    if not (math.isfinite(a) and a > 0):
-        raise ValueError(f"alpha must be finite and > 0, got {alpha!r}")
-    return a
+    return check_positive_float("alpha", alpha)
 
 
 def _check_k(k: Any, n: int | None = None) -> int:
@@ -113,9 +116,7 @@ def evt_confidence(k: int, alpha: float, factor: float) -> float:
     """
     k = _check_k(k)
     a = _check_alpha(alpha)
-    f = float(factor)
-    if not (math.isfinite(f) and f > 0):
-        raise ValueError(f"factor must be finite and > 0, got {factor!r}")
+    f = check_positive_float("factor", factor)
     v = (1.0 + 1.0 / f) ** (-a)
     return float(-math.expm1((k - 1) * math.log1p(-v)))
 
@@ -162,15 +163,6 @@ class MinimumInterval(SerializableCertificate):
 
     KIND: ClassVar[str] = "nmpc_gap.MinimumInterval"
     SCHEMA_VERSION: ClassVar[int] = 1
-    _SCHEMA: ClassVar[dict[str, str]] = {
-        "lower": "float",
-        "upper": "float",
-        "kth_smallest": "float",
-        "confidence": "float",
-        "alpha": "float",
-        "k": "int",
-        "n_samples": "int",
-    }
     asymptotic: ClassVar[bool] = True
 
     def contains(self, value: float) -> bool:
@@ -239,16 +231,6 @@ class ExtremeValueGapCertificate(SerializableCertificate):
 
     KIND: ClassVar[str] = "nmpc_gap.ExtremeValueGapCertificate"
     SCHEMA_VERSION: ClassVar[int] = 1
-    _SCHEMA: ClassVar[dict[str, str]] = {
-        "bound": "float",
-        "optimum_lower_bound": "float",
-        "solution_cost": "float",
-        "confidence": "float",
-        "alpha": "float",
-        "k": "int",
-        "n_samples": "int",
-        "n_fresh_samples": "int",
-    }
     asymptotic: ClassVar[bool] = True
 
     def holds(self, true_gap: float) -> bool:
@@ -329,8 +311,7 @@ def evt_bound_gap_batch(
         if fresh.shape != (t, n_v):
             raise ValueError(f"fresh_costs must have shape ({t}, {n_v}), got {fresh.shape}")
     elif n_v:
-        flat = space.sample(n_v * t, as_generator(rng))
-        fresh = check_costs(cost(flat), n_v * t, nan_policy=nan_policy).reshape(t, n_v)
+        _, fresh = sample_rows(cost, space, t, n_v, as_generator(rng), nan_policy)
     else:
         fresh = np.empty((t, 0))
     pooled = np.concatenate([batch.costs, fresh], axis=1)

@@ -18,25 +18,24 @@ theorem's event actually needs.
 
 from __future__ import annotations
 
-import math
-import numbers
 import warnings
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import ClassVar
 
 import numpy as np
 
-from nmpc_gap.certify._validation import (
-    as_generator,
-    check_costs,
-    check_positive_int,
-    check_probability,
-)
+from nmpc_gap.certify._validation import as_generator, check_positive_int, check_probability
 from nmpc_gap.certify.binomial import clopper_pearson_lower
-from nmpc_gap.certify.gap import SUBSET_RULES, subset_costs, variance
-from nmpc_gap.certify.percentile import CostFunction, PercentileBatch, PercentileResult
+from nmpc_gap.certify.percentile import CostFunction, PercentileBatch, PercentileResult, sample_rows
 from nmpc_gap.certify.records import SerializableCertificate
 from nmpc_gap.certify.spaces import Space
+from nmpc_gap.certify.subsets import (
+    check_gap,
+    check_subset,
+    count_exceeding,
+    subset_costs,
+    variance,
+)
 
 __all__ = [
     "FairnessWarning",
@@ -45,32 +44,14 @@ __all__ = [
     "clopper_pearson_lower",
     "estimate_p",
     "estimate_p_batch",
+    "estimate_from_subset",
     "check_fairness",
 ]
-
-#: Relative slack for a reference value that is slightly above the percentile cost by rounding.
-_GAP_RTOL = 1e-9
 
 
 class FairnessWarning(UserWarning):
     """The chosen ``epsilon`` is not below the lower confidence bound on ``p`` (eq. min_prob):
     Theorem 2's confidence is not supported by the held-out data."""
-
-
-def _check_gap(result_cost: float, reference_value: Any) -> float:
-    if isinstance(reference_value, bool) or not isinstance(reference_value, numbers.Real):
-        raise TypeError(f"reference_value must be a real number, got {reference_value!r}")
-    ref = float(reference_value)
-    if not math.isfinite(ref):
-        raise ValueError(f"reference_value must be finite, got {reference_value!r}")
-    gap = float(result_cost) - ref
-    tol = _GAP_RTOL * max(1.0, abs(ref), abs(float(result_cost)))
-    if gap < -tol:
-        raise ValueError(
-            f"reference_value must be <= the percentile solution's cost {result_cost!r} (it is "
-            f"meant to be the optimum J*), got {reference_value!r}"
-        )
-    return max(gap, 0.0)
 
 
 @dataclass(frozen=True, eq=False)
@@ -110,17 +91,6 @@ class FairnessEstimate(SerializableCertificate):
 
     KIND: ClassVar[str] = "nmpc_gap.FairnessEstimate"
     SCHEMA_VERSION: ClassVar[int] = 1
-    _SCHEMA: ClassVar[dict[str, str]] = {
-        "p_hat": "float",
-        "p_lower": "float",
-        "n_samples": "int",
-        "n_exceed": "int",
-        "confidence": "float",
-        "gap": "float",
-        "reference_value": "float",
-        "subset_rule": "str",
-        "subset_size": "int",
-    }
 
     def supports(self, epsilon: float) -> bool:
         """Whether ``epsilon < p_lower`` (Assumption fairness supported at ``confidence``)."""
@@ -157,7 +127,7 @@ def check_fairness(epsilon: float, estimate: FairnessEstimate, *, stacklevel: in
     return estimate.check(epsilon, stacklevel=stacklevel + 1)
 
 
-def _estimate_from_subset(
+def estimate_from_subset(
     cost: CostFunction,
     space: Space,
     d: np.ndarray,
@@ -169,10 +139,12 @@ def _estimate_from_subset(
     subset_rule: str,
     nan_policy: str = "raise",
 ) -> FairnessEstimate:
-    """Core of :func:`estimate_p` for an already built sorted subset ``d`` (used by bound_gap)."""
-    samples = space.sample(n_samples, g)
-    values = check_costs(cost(samples), n_samples, nan_policy=nan_policy)
-    k = int(np.count_nonzero(variance(values, d) > gap))
+    """:func:`estimate_p` for an already built sorted subset ``d`` and validated arguments.
+
+    ``gap`` is the true gap (:func:`~nmpc_gap.certify.subsets.check_gap`); ``bound_gap`` calls
+    this with the very ``D`` of its bound.
+    """
+    k = count_exceeding(cost, space, d, gap, n_samples, g, nan_policy)
     return FairnessEstimate(
         p_hat=k / n_samples,
         p_lower=clopper_pearson_lower(k, n_samples, confidence),
@@ -183,6 +155,16 @@ def _estimate_from_subset(
         reference_value=float(reference_value),
         subset_rule=subset_rule,
         subset_size=int(d.shape[0]),
+    )
+
+
+def _check_estimate_args(
+    subset: float, subset_rule: str, confidence: float, n_samples: int
+) -> tuple[float, float, int]:
+    return (
+        check_subset(subset, subset_rule),
+        check_probability("confidence", confidence, high_open=True),
+        check_positive_int("n_samples", n_samples),
     )
 
 
@@ -224,15 +206,11 @@ def estimate_p(
     """
     if not isinstance(result, PercentileResult):
         raise TypeError(f"result must be a PercentileResult, got {type(result).__name__}")
-    if subset_rule not in SUBSET_RULES:
-        raise ValueError(f"subset_rule must be one of {SUBSET_RULES}, got {subset_rule!r}")
-    subset = check_probability("subset", subset)
-    conf = check_probability("confidence", confidence, high_open=True)
-    n = check_positive_int("n_samples", n_samples)
-    gap = _check_gap(result.cost, reference_value)
+    subset, conf, n = _check_estimate_args(subset, subset_rule, confidence, n_samples)
+    gap = check_gap(result.cost, reference_value)
     g = as_generator(rng)
     d = subset_costs(result.costs, subset, subset_rule, g)
-    return _estimate_from_subset(cost, space, d, gap, float(reference_value), n, conf, g,
+    return estimate_from_subset(cost, space, d, gap, float(reference_value), n, conf, g,
                                  subset_rule, nan_policy)
 
 
@@ -272,16 +250,12 @@ def estimate_p_batch(
     For ``"best"`` and ``"all"`` the subset equals the one :func:`nmpc_gap.bound_gap_batch`
     uses; for ``"random"`` a fresh random subset per trial is drawn (same law, other draw)
     unless ``subsets`` gives the sorted subset costs ``(T, |D|)`` to use (e.g. the very subsets
-    of a ``bound_gap_batch`` call, rebuilt with :func:`nmpc_gap.certify.gap.subset_costs`).
+    of a ``bound_gap_batch`` call, rebuilt with :func:`nmpc_gap.certify.subsets.subset_costs`).
     """
     if not isinstance(batch, PercentileBatch):
         raise TypeError(f"batch must be a PercentileBatch, got {type(batch).__name__}")
-    if subset_rule not in SUBSET_RULES:
-        raise ValueError(f"subset_rule must be one of {SUBSET_RULES}, got {subset_rule!r}")
-    subset = check_probability("subset", subset)
-    conf = check_probability("confidence", confidence, high_open=True)
-    n = check_positive_int("n_samples", n_samples)
-    gaps = np.array([_check_gap(c, reference_value) for c in batch.cost])
+    subset, conf, n = _check_estimate_args(subset, subset_rule, confidence, n_samples)
+    gaps = np.array([check_gap(c, reference_value) for c in batch.cost])
     g = as_generator(rng)
     t = batch.n_trials
     if subsets is None:
@@ -292,8 +266,7 @@ def estimate_p_batch(
             raise ValueError(f"subsets must have shape ({t}, |D|), got shape {d.shape}")
         if np.any(np.diff(d, axis=1) < 0):
             raise ValueError("subsets must be sorted ascending along each row")
-    flat = space.sample(n * t, g)
-    values = check_costs(cost(flat), n * t, nan_policy=nan_policy).reshape(t, n)
+    _, values = sample_rows(cost, space, t, n, g, nan_policy)
     k = np.array([np.count_nonzero(variance(values[i], d[i]) > gaps[i]) for i in range(t)])
     return FairnessBatch(
         p_hat=k / n,

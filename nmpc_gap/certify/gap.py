@@ -6,19 +6,20 @@ fresh uniform samples exceeds the percentile solution's gap ``J(s*_{N_p}) - J*``
 ``1 - (1 - epsilon)**N_v`` for every ``epsilon <= p`` (eq. prob_bound_gap), where ``p`` (eq.
 min_prob) is the unknown probability mass of decisions whose variance exceeds the gap
 (Assumption fairness). ``epsilon`` is therefore an *assumed* lower bound on ``p``.
+
+``D`` and ``V`` are built by :mod:`nmpc_gap.certify.subsets`; given a reference optimum,
+:func:`bound_gap` also estimates ``p`` for the same ``D`` (:mod:`nmpc_gap.certify.fairness`).
 """
 
 from __future__ import annotations
 
 import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
 
-from nmpc_gap.certify import sample_size
-from nmpc_gap.certify._records import field_defaults, trusted
 from nmpc_gap.certify._validation import (
     NAN_POLICIES,
     as_generator,
@@ -26,81 +27,44 @@ from nmpc_gap.certify._validation import (
     check_positive_int,
     check_probability,
 )
+from nmpc_gap.certify.fairness import estimate_from_subset
 from nmpc_gap.certify.percentile import (
-    _NO_DEFAULTS,
     CostFunction,
     PercentileBatch,
     PercentileResult,
-    _select,
+    result_from_costs,
+    sample_rows,
 )
-from nmpc_gap.certify.records import SerializableCertificate
+from nmpc_gap.certify.records import (
+    NOT_SERIALISED,
+    SerializableCertificate,
+    field_defaults,
+    trusted,
+)
+from nmpc_gap.certify.sample_size import confidence_unchecked
 from nmpc_gap.certify.spaces import Space
+from nmpc_gap.certify.subsets import (
+    check_gap,
+    check_subset,
+    max_variance,
+    max_variance_rows,
+    subset_extremes,
+    subset_size,
+    subset_unsorted,
+    variance,
+    variance_rows,
+)
 
 __all__ = [
-    "SUBSET_RULES",
     "GapCertificate",
     "GapBatch",
     "bound_gap",
     "bound_gap_batch",
     "certified_minimize",
-    "subset_costs",
-    "variance",
 ]
 
-SUBSET_RULES = ("best", "random", "all")
-
-
-def _subset_size(subset: float, n_p: int) -> int:
-    return max(1, math.ceil(subset * n_p - 1e-9))
-
-
-def subset_costs(
-    costs: np.ndarray, subset: float = 0.1, subset_rule: str = "best", rng: Any = None
-) -> np.ndarray:
-    """Sorted costs of the subset ``D`` of ``I_1`` used by the variance function.
-
-    ``"best"``: the ``ceil(subset * N_p)`` lowest costs; ``"random"``: a uniform random subset of
-    that size; ``"all"``: every cost of ``I_1`` (``subset`` is then ignored).
-    """
-    if subset_rule not in SUBSET_RULES:
-        raise ValueError(f"subset_rule must be one of {SUBSET_RULES}, got {subset_rule!r}")
-    subset = check_probability("subset", subset)
-    g = as_generator(rng) if subset_rule == "random" else None
-    d = _subset_unsorted(np.asarray(costs, dtype=float), subset, subset_rule, g)
-    return np.sort(d, axis=-1)
-
-
-def variance(values: np.ndarray, sorted_subset: np.ndarray) -> np.ndarray:
-    """Eq. (variance): ``min_j |values_i - D_j|`` by binary search in the sorted subset costs.
-
-    ``sorted_subset`` must be sorted ascending (as :func:`subset_costs` returns it). Costs are
-    padded with -inf/+inf so each value lies between two neighbours ``lo <= v <= hi`` and the
-    nearest is ``min(v - lo, hi - v)``: ``O((N_v + |D|) log |D|)``, no ``N_v x |D|`` matrix.
-    """
-    d = np.concatenate(([-np.inf], sorted_subset, [np.inf]))
-    pos = np.searchsorted(d, values)
-    above = d[pos]
-    above -= values
-    pos -= 1
-    below = values - d[pos]
-    return np.minimum(above, below, out=above)
-
-
-def _subset_unsorted(
-    costs: np.ndarray, subset: float, subset_rule: str, g: np.random.Generator | None
-) -> np.ndarray:
-    """:func:`subset_costs` without the final sort (validated arguments; hot path)."""
-    n_p = costs.shape[-1]
-    if subset_rule == "all":
-        return costs
-    k = _subset_size(subset, n_p)
-    if subset_rule == "best":
-        return np.partition(costs, k - 1, axis=-1)[..., :k] if k < n_p else costs
-    if costs.ndim == 1:
-        return costs[g.choice(n_p, size=k, replace=False)]
-    keys = g.random(costs.shape)
-    idx = np.argpartition(keys, k - 1, axis=-1)[..., :k]
-    return np.take_along_axis(costs, idx, axis=-1)
+_MIN = np.minimum.reduce  # the ufunc reductions: ~3x less call overhead than np.min / np.max
+_MAX = np.maximum.reduce
 
 
 def _checked_extremes(raw: Any, n: int, nan_policy: str) -> tuple[np.ndarray, float, float]:
@@ -118,71 +82,6 @@ def _checked_extremes(raw: Any, n: int, nan_policy: str) -> tuple[np.ndarray, fl
             return arr, lo, hi
     arr = check_costs(arr, n, nan_policy=nan_policy)
     return arr, float(_MIN(arr)), float(_MAX(arr))
-
-
-_MIN = np.minimum.reduce  # the ufunc reductions: ~3x less call overhead than np.min / np.max
-_MAX = np.maximum.reduce
-
-
-def _subset_extremes(
-    costs: np.ndarray, subset: float, subset_rule: str, g: np.random.Generator
-) -> tuple[np.ndarray, float, float]:
-    """One trial's ``D`` with ``min D`` and ``max D``.
-
-    For the "best" rule ``D`` is the head of the sorted costs (numpy's vectorised sort of 300
-    costs takes no longer than a partition), so both extremes come for free.
-    """
-    if subset_rule == "best":
-        k = _subset_size(subset, costs.shape[0])
-        d = np.sort(costs)[:k]
-        return d, float(d[0]), float(d[-1])
-    d = _subset_unsorted(costs, subset, subset_rule, g)
-    return d, float(_MIN(d)), float(_MAX(d))
-
-
-def _bound(values: np.ndarray, v_min: float, v_max: float, d: np.ndarray, d_min: float,
-           d_max: float) -> float:
-    """``max_i V(s_i)`` (eq. variance) for one trial, ``d`` the subset costs in any order.
-
-    Exact without the search in the usual case: a value above ``max D`` has
-    ``V = v - max D`` and one below ``min D`` has ``V = min D - v`` (the same floating-point
-    operations as :func:`variance`), so the largest of those is ``outer = max(v_max - max D,
-    min D - v_min)``; a value inside ``[min D, max D]`` has ``V`` at most half the width of ``D``
-    (plus one rounding, relative 1e-16). If ``outer >= max D - min D`` the bound is therefore
-    ``outer``; otherwise the full :func:`variance` decides.
-    """
-    outer = max(v_max - d_max, d_min - v_min)
-    if outer >= d_max - d_min:
-        return outer
-    return float(_MAX(variance(values, np.sort(d))))
-
-
-def _variance_rows(values: np.ndarray, subset: np.ndarray) -> np.ndarray:
-    """Row-wise :func:`variance` for ``values`` (T, N_v) against ``subset`` (T, k), exactly.
-
-    Each row's subset costs and values are sorted together (stable, a subset cost ahead of an
-    equal value); the nearest subset cost below and above every value are then running maxima
-    / minima of subset positions, so ``V = min(v - below, above - v)`` uses exactly the
-    operations of :func:`variance`, with no ``N_v x k`` matrix and no row shifting.
-    ``subset`` need not be sorted.
-    """
-    t, k = subset.shape
-    n = values.shape[1]
-    cat = np.concatenate([subset, values], axis=1)
-    order = np.argsort(cat, axis=1, kind="stable")
-    srt = np.take_along_axis(cat, order, axis=1)
-    is_d = order < k
-    pos = np.broadcast_to(np.arange(k + n), (t, k + n))
-    left = np.maximum.accumulate(np.where(is_d, pos, -1), axis=1)
-    right = np.minimum.accumulate(np.where(is_d, pos, k + n)[:, ::-1], axis=1)[:, ::-1]
-    pad = np.concatenate([np.full((t, 1), -np.inf), srt, np.full((t, 1), np.inf)], axis=1)
-    below = srt - np.take_along_axis(pad, left + 1, axis=1)
-    above = np.take_along_axis(pad, right + 1, axis=1) - srt
-    v = np.minimum(above, below)
-    is_v = ~is_d
-    out = np.empty((t, n))
-    np.put_along_axis(out, order[is_v].reshape(t, n) - k, v[is_v].reshape(t, n), axis=1)
-    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -232,9 +131,9 @@ class GapCertificate(SerializableCertificate):
     subset_fraction: float
     solution_cost: float
     n_percentile_samples: int
-    samples: np.ndarray | None = None
-    values: np.ndarray | None = None
-    subset_values: np.ndarray | None = None
+    samples: np.ndarray | None = field(default=None, metadata=NOT_SERIALISED)
+    values: np.ndarray | None = field(default=None, metadata=NOT_SERIALISED)
+    subset_values: np.ndarray | None = field(default=None, metadata=NOT_SERIALISED)
     p_hat: float | None = None
     p_lower: float | None = None
     p_confidence: float | None = None
@@ -243,22 +142,6 @@ class GapCertificate(SerializableCertificate):
 
     KIND: ClassVar[str] = "nmpc_gap.GapCertificate"
     SCHEMA_VERSION: ClassVar[int] = 1
-    _SCHEMA: ClassVar[dict[str, str]] = {
-        "bound": "float",
-        "epsilon": "float",
-        "confidence": "float",
-        "n_samples": "int",
-        "subset_size": "int",
-        "subset_rule": "str",
-        "subset_fraction": "float",
-        "solution_cost": "float",
-        "n_percentile_samples": "int",
-        "p_hat": "float?",
-        "p_lower": "float?",
-        "p_confidence": "float?",
-        "reference_value": "float?",
-        "fairness_samples": "int?",
-    }
 
     @functools.cached_property
     def variances(self) -> np.ndarray | None:
@@ -314,40 +197,7 @@ class GapBatch:
     @functools.cached_property
     def variances(self) -> np.ndarray:
         """Eq. (variance) of every verification sample, ``(T, N_v)``."""
-        return _variance_rows(self.values, self.subsets)
-
-
-_ROUNDING = 1e-15
-"""Relative slack for the half-gap test of :func:`_row_bounds` (a few units of rounding)."""
-
-
-def _row_bounds(values: np.ndarray, subset_values: np.ndarray) -> np.ndarray:
-    """``max_i V(s_i)`` per row without computing every ``V`` where that is provably exact.
-
-    As in :func:`_bound`: with ``outer = max(v_max - max D, min D - v_min)`` per row (the
-    largest ``V`` of the values outside ``[min D, max D]``, with the same floating-point
-    operations as :func:`variance`), a value inside has ``V`` at most half the widest gap
-    between consecutive elements of ``D``. Rows with ``outer >= max D - min D`` are exact from
-    four reductions; of the others, rows whose ``outer`` reaches the widest half-gap (with
-    :data:`_ROUNDING` of slack) need the sorted ``D`` only; the rest get the full
-    :func:`_variance_rows`. ``subset_values`` may be in any order.
-    """
-    d_min = _MIN(subset_values, axis=1)
-    d_max = _MAX(subset_values, axis=1)
-    outer = np.maximum(_MAX(values, axis=1) - d_max, d_min - _MIN(values, axis=1))
-    rest = np.flatnonzero(~(outer >= d_max - d_min))
-    if rest.size:
-        d = np.sort(subset_values[rest], axis=1)
-        o = outer[rest]
-        if d.shape[1] > 1:
-            half_gap = 0.5 * np.diff(d, axis=1).max(axis=1)
-        else:
-            half_gap = np.zeros_like(o)
-        full = np.flatnonzero(~(o >= half_gap * (1.0 + _ROUNDING)))
-        if full.size:
-            o[full] = _variance_rows(values[rest[full]], d[full]).max(axis=1)
-        outer[rest] = o
-    return outer
+        return variance_rows(self.values, self.subsets)
 
 
 def _certificate(bound: float, epsilon: float, n_v: int, d: np.ndarray, subset_rule: str,
@@ -359,7 +209,7 @@ def _certificate(bound: float, epsilon: float, n_v: int, d: np.ndarray, subset_r
         _GAP_DEFAULTS,
         bound=bound,
         epsilon=epsilon,
-        confidence=sample_size._confidence_rank1(n_v, epsilon),
+        confidence=confidence_unchecked(n_v, epsilon),
         n_samples=n_v,
         subset_size=int(d.shape[0]),
         subset_rule=subset_rule,
@@ -374,16 +224,48 @@ def _certificate(bound: float, epsilon: float, n_v: int, d: np.ndarray, subset_r
 
 
 def _check_common(subset: float, subset_rule: str, epsilon: float, n_samples: int,
-                  nan_policy: str, n_name: str = "n_samples") -> tuple:
-    if subset_rule not in SUBSET_RULES:
-        raise ValueError(f"subset_rule must be one of {SUBSET_RULES}, got {subset_rule!r}")
+                  nan_policy: str, n_name: str = "n_samples") -> tuple[float, float, int]:
+    subset = check_subset(subset, subset_rule)
     if nan_policy not in NAN_POLICIES:
         raise ValueError(f"nan_policy must be one of {NAN_POLICIES}, got {nan_policy!r}")
     return (
-        check_probability("subset", subset),
+        subset,
         check_probability("epsilon", epsilon),
         check_positive_int(n_name, n_samples),
     )
+
+
+def _check_fairness_args(
+    result: PercentileResult, reference_value: float | None, fairness_samples: int | None,
+    fairness_confidence: float | None, n_v: int,
+) -> tuple[float, int, float] | None:
+    """``(true gap, held-out samples, confidence)`` of the fairness estimate, or None."""
+    if reference_value is None:
+        if fairness_samples is not None or fairness_confidence is not None:
+            raise ValueError(
+                "fairness_samples and fairness_confidence need reference_value "
+                f"(the optimum J*), got reference_value={reference_value!r}"
+            )
+        return None
+    true_gap = check_gap(result.cost, reference_value)
+    n_f = (
+        n_v
+        if fairness_samples is None
+        else check_positive_int("fairness_samples", fairness_samples)
+    )
+    f_conf = (
+        0.95
+        if fairness_confidence is None
+        else check_probability("fairness_confidence", fairness_confidence, high_open=True)
+    )
+    return true_gap, n_f, f_conf
+
+
+def _verify(cost: CostFunction, samples: np.ndarray, n_v: int, nan_policy: str,
+            d: np.ndarray, d_min: float, d_max: float) -> tuple[np.ndarray, float]:
+    """The ``N_v`` verification costs of ``samples`` and Theorem 2's bound ``max_i V(s_i)``."""
+    values, v_min, v_max = _checked_extremes(cost(samples), n_v, nan_policy)
+    return values, max_variance(values, v_min, v_max, d, d_min, d_max)
 
 
 def bound_gap(
@@ -445,44 +327,17 @@ def bound_gap(
                                          nan_policy)
     if not isinstance(result, PercentileResult):
         raise TypeError(f"result must be a PercentileResult, got {type(result).__name__}")
-    if reference_value is not None:
-        from nmpc_gap.certify import fairness
-
-        true_gap = fairness._check_gap(result.cost, reference_value)
-        n_f = (
-            n_v
-            if fairness_samples is None
-            else check_positive_int("fairness_samples", fairness_samples)
-        )
-        f_conf = (
-            0.95
-            if fairness_confidence is None
-            else check_probability("fairness_confidence", fairness_confidence, high_open=True)
-        )
-    elif fairness_samples is not None or fairness_confidence is not None:
-        raise ValueError(
-            "fairness_samples and fairness_confidence need reference_value "
-            f"(the optimum J*), got reference_value={reference_value!r}"
-        )
+    fair = _check_fairness_args(result, reference_value, fairness_samples, fairness_confidence,
+                                n_v)
     g = as_generator(rng)
-    d, d_min, d_max = _subset_extremes(result.costs, subset, subset_rule, g)
+    d, d_min, d_max = subset_extremes(result.costs, subset, subset_rule, g)
     samples = space.sample(n_v, g)
-    values, v_min, v_max = _checked_extremes(cost(samples), n_v, nan_policy)
-    bound = _bound(values, v_min, v_max, d, d_min, d_max)
+    values, bound = _verify(cost, samples, n_v, nan_policy, d, d_min, d_max)
     extra: dict[str, Any] = {}
-    if reference_value is not None:
-        est = fairness._estimate_from_subset(
-            cost,
-            space,
-            np.sort(d),
-            true_gap,
-            float(reference_value),
-            n_f,
-            f_conf,
-            g,
-            subset_rule,
-            nan_policy,
-        )
+    if fair is not None:
+        true_gap, n_f, f_conf = fair
+        est = estimate_from_subset(cost, space, np.sort(d), true_gap, float(reference_value),
+                                   n_f, f_conf, g, subset_rule, nan_policy)
         extra = {
             "p_hat": est.p_hat,
             "p_lower": est.p_lower,
@@ -546,17 +401,14 @@ def certified_minimize(
         if not (math.isfinite(ordered[0]) and math.isfinite(ordered[-1])):
             costs = check_costs(costs, n_p, nan_policy=nan_policy)
             ordered = np.sort(costs)
-        d = ordered[:_subset_size(subset, n_p)]
+        d = ordered[:subset_size(subset, n_p)]
         d_min, d_max = float(d[0]), float(d[-1])
     else:
         costs = check_costs(costs, n_p, nan_policy=nan_policy)
-        d, d_min, d_max = _subset_extremes(costs, subset, subset_rule, g)
-    i = int(costs.argmin()) if tie_break is None else _select(costs, samples, tie_break)
-    result = trusted(PercentileResult, _NO_DEFAULTS, x=samples[i], cost=float(costs[i]),
-                     index=i, samples=samples, costs=costs, n_samples=n_p)
+        d, d_min, d_max = subset_extremes(costs, subset, subset_rule, g)
+    result = result_from_costs(samples, costs, tie_break)
     verify = drawn[n_p:]
-    values, v_min, v_max = _checked_extremes(cost(verify), n_v, nan_policy)
-    bound = _bound(values, v_min, v_max, d, d_min, d_max)
+    values, bound = _verify(cost, verify, n_v, nan_policy, d, d_min, d_max)
     cert = _certificate(bound, epsilon, n_v, d, subset_rule, subset, result, verify, values)
     return result, cert
 
@@ -578,13 +430,12 @@ def bound_gap_batch(
                                          nan_policy)
     g = as_generator(rng)
     t = batch.n_trials
-    d = _subset_unsorted(batch.costs, subset, subset_rule, g)
-    flat = space.sample(n_v * t, g)
-    values = check_costs(cost(flat), n_v * t, nan_policy=nan_policy).reshape(t, n_v)
+    d = subset_unsorted(batch.costs, subset, subset_rule, g)
+    _, values = sample_rows(cost, space, t, n_v, g, nan_policy)
     return GapBatch(
-        bounds=_row_bounds(values, d),
+        bounds=max_variance_rows(values, d),
         epsilon=epsilon,
-        confidence=sample_size._confidence_rank1(n_v, epsilon),
+        confidence=confidence_unchecked(n_v, epsilon),
         n_samples=n_v,
         subset_size=int(d.shape[1]),
         subset_rule=subset_rule,

@@ -17,27 +17,17 @@ asymptotics) and are clipped at ``B``. A ``B`` that does not really bound the ga
 from __future__ import annotations
 
 import math
-import numbers
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
-from nmpc_gap.certify._validation import check_probability
+from nmpc_gap.certify._validation import check_positive_float, check_probability
 from nmpc_gap.certify.records import SerializableCertificate
 
 __all__ = ["MEAN_GAP_METHODS", "MeanGapCertificate", "mean_gap_bound"]
 
 MEAN_GAP_METHODS = ("hoeffding", "bernstein")
-
-
-def _check_range(gap_range: Any) -> float:
-    if isinstance(gap_range, bool) or not isinstance(gap_range, numbers.Real):
-        raise TypeError(f"gap_range must be a real number, got {gap_range!r}")
-    b = float(gap_range)
-    if not (math.isfinite(b) and b > 0):
-        raise ValueError(f"gap_range must be finite and > 0, got {gap_range!r}")
-    return b
 
 
 def mean_gap_bound(
@@ -50,7 +40,7 @@ def mean_gap_bound(
     if method not in MEAN_GAP_METHODS:
         raise ValueError(f"method must be one of {MEAN_GAP_METHODS}, got {method!r}")
     conf = check_probability("confidence", confidence, high_open=True)
-    b = _check_range(gap_range)
+    b = check_positive_float("gap_range", gap_range)
     g = np.asarray(gaps, dtype=float)
     if g.ndim == 0 or g.shape[-1] == 0:
         raise ValueError(f"gaps must have at least one sample on the last axis, got {g.shape}")
@@ -107,14 +97,6 @@ class MeanGapCertificate(SerializableCertificate):
 
     KIND: ClassVar[str] = "nmpc_gap.MeanGapCertificate"
     SCHEMA_VERSION: ClassVar[int] = 1
-    _SCHEMA: ClassVar[dict[str, str]] = {
-        "bound": "float",
-        "mean": "float",
-        "confidence": "float",
-        "n_problems": "int",
-        "gap_range": "float",
-        "method": "str",
-    }
 
     @classmethod
     def from_gaps(
@@ -130,6 +112,6 @@ class MeanGapCertificate(SerializableCertificate):
             mean=float(g.mean()),
             confidence=check_probability("confidence", confidence, high_open=True),
             n_problems=int(g.size),
-            gap_range=_check_range(gap_range),
+            gap_range=check_positive_float("gap_range", gap_range),
             method=method,
         )

@@ -14,11 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from nmpc_gap.certify import sample_size
-from nmpc_gap.certify._records import trusted
 from nmpc_gap.certify._validation import as_generator, check_costs, check_positive_int
+from nmpc_gap.certify.records import trusted
 from nmpc_gap.certify.spaces import Space
-
-_NO_DEFAULTS: dict = {}
 
 __all__ = [
     "CostFunction",
@@ -26,7 +24,13 @@ __all__ = [
     "PercentileBatch",
     "percentile_minimize",
     "percentile_minimize_batch",
+    "result_from_costs",
+    "sample_rows",
+    "select_best",
 ]
+
+_NO_DEFAULTS: dict = {}
+"""``trusted`` defaults for :class:`PercentileResult` (every field is always given)."""
 
 CostFunction = Callable[[np.ndarray], np.ndarray]
 """A vectorised cost: ``(n, dim)`` decisions in, ``(n,)`` real costs out."""
@@ -105,7 +109,8 @@ class PercentileBatch:
         return sample_size.confidence(self.n_samples, epsilon)
 
 
-def _select(costs: np.ndarray, samples: np.ndarray, tie_break: CostFunction | None) -> int:
+def select_best(costs: np.ndarray, samples: np.ndarray, tie_break: CostFunction | None) -> int:
+    """Index of the lowest cost; among exact ties, the lowest ``tie_break`` score wins."""
     i = int(np.argmin(costs))
     if tie_break is not None:
         tied = np.flatnonzero(costs == costs[i])
@@ -117,6 +122,19 @@ def _select(costs: np.ndarray, samples: np.ndarray, tie_break: CostFunction | No
                 )
             i = int(tied[np.argmin(scores)])
     return i
+
+
+def result_from_costs(
+    samples: np.ndarray, costs: np.ndarray, tie_break: CostFunction | None = None
+) -> PercentileResult:
+    """The :class:`PercentileResult` of validated ``samples`` and their ``(N_p,)`` costs.
+
+    Hot path: the frozen dataclass is filled without its ``__init__`` (see
+    :func:`~nmpc_gap.certify.records.trusted`).
+    """
+    i = int(costs.argmin()) if tie_break is None else select_best(costs, samples, tie_break)
+    return trusted(PercentileResult, _NO_DEFAULTS, x=samples[i], cost=float(costs[i]), index=i,
+                   samples=samples, costs=costs, n_samples=costs.shape[0])
 
 
 def percentile_minimize(
@@ -164,9 +182,26 @@ def percentile_minimize(
     n = check_positive_int("n_samples", n_samples)
     samples = space.sample(n, as_generator(rng))
     costs = check_costs(cost(samples), n, nan_policy=nan_policy)
-    i = int(costs.argmin()) if tie_break is None else _select(costs, samples, tie_break)
-    return trusted(PercentileResult, _NO_DEFAULTS, x=samples[i], cost=float(costs[i]), index=i,
-                   samples=samples, costs=costs, n_samples=n)
+    return result_from_costs(samples, costs, tie_break)
+
+
+def sample_rows(
+    cost: CostFunction,
+    space: Space,
+    n_trials: int,
+    n_samples: int,
+    g: np.random.Generator,
+    nan_policy: str = "raise",
+) -> tuple[np.ndarray, np.ndarray]:
+    """``n_trials`` rows of ``n_samples`` uniform decisions, drawn at once, and their costs.
+
+    One draw of ``n_trials * n_samples`` decisions and one call of ``cost`` on them; returns the
+    flat ``(n_trials * n_samples, dim)`` samples and the ``(n_trials, n_samples)`` costs (row
+    ``i`` is trial ``i``). Arguments are validated by the caller.
+    """
+    flat = space.sample(n_samples * n_trials, g)
+    costs = check_costs(cost(flat), n_samples * n_trials, nan_policy=nan_policy)
+    return flat, costs.reshape(n_trials, n_samples)
 
 
 def percentile_minimize_batch(
@@ -187,8 +222,7 @@ def percentile_minimize_batch(
     """
     n = check_positive_int("n_samples", n_samples)
     t = check_positive_int("n_trials", n_trials)
-    flat = space.sample(n * t, as_generator(rng))
-    costs = check_costs(cost(flat), n * t, nan_policy=nan_policy).reshape(t, n)
+    flat, costs = sample_rows(cost, space, t, n, as_generator(rng), nan_policy)
     samples = flat.reshape(t, n, -1)
     index = np.argmin(costs, axis=1)
     rows = np.arange(t)

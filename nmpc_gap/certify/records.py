@@ -1,32 +1,63 @@
-"""Schema-versioned JSON (de)serialisation shared by every certificate.
+"""Certificate records: schema-versioned JSON derived from the dataclass fields.
 
-A certificate is a frozen dataclass that mixes in :class:`SerializableCertificate`. Its dict form
-carries ``"kind"`` and ``"schema_version"``; ``from_dict`` refuses a wrong kind or version, a
-missing field and a field of the wrong type, each with an error naming the field.
+A certificate is a frozen dataclass that mixes in :class:`SerializableCertificate`. Its JSON
+schema (:meth:`SerializableCertificate.schema`) is read off the dataclass fields and their type
+hints: every field is serialised, in field order, unless it is declared with
+``field(metadata=NOT_SERIALISED)`` (arrays kept for diagnostics). A hint maps to a JSON type
+tag: ``float``, ``int``, ``str``, ``bool``, ``list`` (``list`` or ``tuple``), ``dict``, with a
+trailing ``?`` for ``X | None``. The dict form carries ``"kind"`` and ``"schema_version"``;
+``from_dict`` refuses a wrong kind or version, a missing field and a field of the wrong type,
+each with an error naming the field.
+
+Non-finite numbers have one JSON form, :func:`to_jsonable`, used by the certificates and by the
+experiments' reports alike: ``+inf`` / ``-inf`` become the strings ``"inf"`` / ``"-inf"`` and
+NaN becomes ``null``. Strings rather than ``null`` for the infinities because an infinite value
+is a result (an unbounded gap, a ratio over a zero gap) and its sign matters, while ``null``
+already means "not computed" in the optional fields (``p_hat``, ``gap_summary`` entries), and
+because certificates written by nmpc-gap 0.1 carry these strings and must keep loading. NaN
+has no meaningful sign or size, so it is "no value".
+
+:func:`trusted` builds a frozen dataclass from already validated fields without its
+``__init__`` (the percentile and gap hot paths).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import json
 import math
 import numbers
 import os
-from dataclasses import fields
-from pathlib import Path
+import pathlib
+import types
+import typing
+from collections.abc import Mapping
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
-__all__ = ["SerializableCertificate", "CertificateError"]
+__all__ = [
+    "SerializableCertificate",
+    "CertificateError",
+    "NOT_SERIALISED",
+    "to_jsonable",
+    "field_defaults",
+    "trusted",
+]
 
 C = TypeVar("C", bound="SerializableCertificate")
+T = TypeVar("T")
 
 
 class CertificateError(ValueError):
     """A certificate's file or dict is malformed, of another kind or another schema version."""
 
 
-# JSON-level type tags used in ``_SCHEMA``
+NOT_SERIALISED: Mapping[str, Any] = types.MappingProxyType({"serialise": False})
+"""Field metadata that keeps a field out of the JSON form (``field(metadata=NOT_SERIALISED)``)."""
+
+# JSON-level type tags of a schema and the Python types each accepts on load
 _JSON_TYPES: dict[str, tuple[type, ...]] = {
     "float": (numbers.Real,),
     "int": (numbers.Integral,),
@@ -37,47 +68,94 @@ _JSON_TYPES: dict[str, tuple[type, ...]] = {
     "float?": (numbers.Real, type(None)),
     "int?": (numbers.Integral, type(None)),
     "str?": (str, type(None)),
+    "bool?": (bool, type(None)),
     "list?": (list, tuple, type(None)),
     "dict?": (dict, type(None)),
 }
 
+_HINT_TAGS: dict[type, str] = {
+    float: "float", int: "int", str: "str", bool: "bool", list: "list", tuple: "list",
+    dict: "dict",
+}
 
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, np.ndarray):
-        return v.tolist()
-    if isinstance(v, (np.floating,)):
-        return float(v)
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, np.bool_):
-        return bool(v)
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, float) and not math.isfinite(v):
-        return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
-    return v
+
+def _json_float(v: float) -> float | str | None:
+    if math.isfinite(v):
+        return v
+    return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
+
+
+def to_jsonable(obj: Any) -> Any:
+    """``obj`` with numpy values, tuples and paths made JSON-able, recursively.
+
+    Arrays become nested lists, numpy scalars Python scalars, tuples lists, paths strings,
+    dict keys strings; ``inf`` / ``-inf`` become ``"inf"`` / ``"-inf"`` and NaN ``None`` (see
+    the module docstring).
+    """
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return _json_float(float(obj))
+    if isinstance(obj, pathlib.PurePath):
+        return str(obj)
+    return obj
+
+
+def _hint_tag(cls: type, name: str, hint: Any) -> str:
+    """The JSON type tag of a field's type hint (``X | None`` -> ``"X?"``)."""
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        args = typing.get_args(hint)
+        rest = [a for a in args if a is not type(None)]
+        if len(rest) == 1 and len(args) == 2:
+            return _hint_tag(cls, name, rest[0]) + "?"
+    tag = _HINT_TAGS.get(origin if origin is not None else hint)
+    if tag is None:
+        raise TypeError(
+            f"{cls.__name__}.{name}: type {hint!r} has no JSON form; declare the field with "
+            "field(metadata=NOT_SERIALISED) or give it a JSON type"
+        )
+    return tag
+
+
+@functools.cache
+def _schema(cls: type) -> Mapping[str, str]:
+    hints = typing.get_type_hints(cls)
+    return types.MappingProxyType({
+        f.name: _hint_tag(cls, f.name, hints[f.name])
+        for f in dataclasses.fields(cls)
+        if f.metadata.get("serialise", True)
+    })
 
 
 class SerializableCertificate:
     """Mixin: ``to_dict``/``from_dict``/``to_json``/``from_json`` with schema validation.
 
-    Subclasses set ``KIND``, ``SCHEMA_VERSION`` and ``_SCHEMA`` (field name -> JSON type tag,
-    e.g. ``"float"``, ``"int?"``); fields missing from ``_SCHEMA`` are not serialised.
-    Array fields are stored as nested lists and restored with ``_ARRAY_FIELDS``.
+    Subclasses are dataclasses and set ``KIND`` and ``SCHEMA_VERSION``; the schema is derived
+    from their fields (:meth:`schema`).
     """
 
     KIND: ClassVar[str] = ""
     SCHEMA_VERSION: ClassVar[int] = 1
-    _SCHEMA: ClassVar[dict[str, str]] = {}
-    _ARRAY_FIELDS: ClassVar[dict[str, str]] = {}  # name -> numpy dtype
+
+    @classmethod
+    def schema(cls) -> Mapping[str, str]:
+        """Serialised field name -> JSON type tag, in field order (derived once per class)."""
+        return _schema(cls)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON dict with ``kind`` and ``schema_version``."""
         out: dict[str, Any] = {"kind": self.KIND, "schema_version": self.SCHEMA_VERSION}
-        for name in self._SCHEMA:
-            out[name] = _jsonable(getattr(self, name))
+        for name in self.schema():
+            out[name] = to_jsonable(getattr(self, name))
         return out
 
     @classmethod
@@ -93,19 +171,19 @@ class SerializableCertificate:
             raise CertificateError(
                 f"{cls.__name__}: schema_version must be {cls.SCHEMA_VERSION}, got {ver!r}"
             )
-        missing = [k for k in cls._SCHEMA if k not in data]
+        schema = cls.schema()
+        missing = [k for k in schema if k not in data]
         if missing:
             raise CertificateError(f"{cls.__name__}: missing field(s) {missing}")
-        for name, tag in cls._SCHEMA.items():
+        for name, tag in schema.items():
             value = data[name]
-            allowed = _JSON_TYPES[tag]
             if tag.startswith("float") and value in ("inf", "-inf"):
                 continue
             if isinstance(value, bool) and tag.rstrip("?") in ("float", "int"):
                 raise CertificateError(
                     f"{cls.__name__}: field {name!r} must be {tag}, got {value!r}"
                 )
-            if not isinstance(value, allowed):
+            if not isinstance(value, _JSON_TYPES[tag]):
                 raise CertificateError(
                     f"{cls.__name__}: field {name!r} must be {tag}, got {type(value).__name__} "
                     f"{value!r:.60}"
@@ -113,18 +191,13 @@ class SerializableCertificate:
 
     @classmethod
     def from_dict(cls: type[C], data: dict[str, Any]) -> C:
-        """Inverse of :meth:`to_dict`, after :meth:`validate_dict`."""
+        """Inverse of :meth:`to_dict`, after :meth:`validate_dict` (other keys are ignored)."""
         cls.validate_dict(data)
         kwargs: dict[str, Any] = {}
-        names = {f.name for f in fields(cls)}  # type: ignore[arg-type]
-        for name, tag in cls._SCHEMA.items():
-            if name not in names:
-                continue
+        for name, tag in cls.schema().items():
             value = data[name]
             if tag.startswith("float") and isinstance(value, str):
                 value = math.inf if value == "inf" else -math.inf
-            if name in cls._ARRAY_FIELDS and value is not None:
-                value = np.asarray(value, dtype=cls._ARRAY_FIELDS[name])
             elif tag.startswith("float") and value is not None:
                 value = float(value)
             elif tag.startswith("int") and value is not None:
@@ -136,7 +209,7 @@ class SerializableCertificate:
         """JSON text; if ``path`` is given, also written there atomically."""
         text = json.dumps(self.to_dict(), indent=indent, allow_nan=False)
         if path is not None:
-            p = Path(path)
+            p = pathlib.Path(path)
             tmp = p.with_name(p.name + ".tmp")
             tmp.write_text(text + "\n")
             os.replace(tmp, p)
@@ -147,7 +220,7 @@ class SerializableCertificate:
         """Load from a JSON file path or a JSON string."""
         text = str(source)
         if not text.lstrip().startswith("{"):
-            p = Path(source)
+            p = pathlib.Path(source)
             if not p.exists():
                 raise FileNotFoundError(f"certificate file not found: {p}")
             text = p.read_text()
@@ -156,3 +229,24 @@ class SerializableCertificate:
         except json.JSONDecodeError as exc:
             raise CertificateError(f"{cls.__name__}: not valid JSON ({exc})") from exc
         return cls.from_dict(data)
+
+
+def field_defaults(cls: type) -> dict[str, Any]:
+    """Every field of dataclass ``cls`` with its default (None where it has none)."""
+    return {f.name: (None if f.default is dataclasses.MISSING else f.default)
+            for f in dataclasses.fields(cls)}
+
+
+def trusted(cls: type[T], defaults: dict[str, Any], **fields: Any) -> T:
+    """An instance of frozen dataclass ``cls`` from already validated fields, without ``__init__``.
+
+    A frozen dataclass's ``__init__`` sets each field through ``object.__setattr__`` (about
+    3 us for :class:`~nmpc_gap.certify.gap.GapCertificate`, 5 % of a benchmark-table trial); this
+    fills ``__dict__`` at once. ``defaults`` (from :func:`field_defaults`) completes the fields
+    the caller leaves out, so the instance is the one ``cls(**fields)`` would give.
+    """
+    obj = object.__new__(cls)
+    d = obj.__dict__
+    d.update(defaults)
+    d.update(fields)
+    return obj

@@ -47,13 +47,6 @@ class RepeatedGapCertificate(SerializableCertificate):
 
     KIND: ClassVar[str] = "nmpc_gap.RepeatedGapCertificate"
     SCHEMA_VERSION: ClassVar[int] = 1
-    _SCHEMA: ClassVar[dict[str, str]] = {
-        "bound": "float",
-        "epsilon": "float",
-        "confidence": "float",
-        "n_problems": "int",
-        "rank": "int",
-    }
 
     @classmethod
     def from_gaps(cls, gaps: Any, epsilon: float, *, rank: int = 1) -> RepeatedGapCertificate:

@@ -13,15 +13,19 @@ import math
 
 from nmpc_gap.certify._validation import check_positive_int, check_probability
 
-__all__ = ["confidence", "samples_needed", "epsilon_for"]
+__all__ = ["confidence", "confidence_unchecked", "samples_needed", "epsilon_for"]
 
 
-def _confidence_rank1(n: int, epsilon: float) -> float:
-    """``1 - (1 - epsilon)**n`` for validated ``n >= 1``, ``epsilon`` in (0, 1] (hot path)."""
-    if epsilon == 1.0:
-        return 1.0
-    # -expm1(n*log1p(-eps)) is 1-(1-eps)^n without cancellation for tiny epsilon
-    return float(-math.expm1(n * math.log1p(-epsilon)))
+def confidence_unchecked(n: int, epsilon: float, rank: int = 1) -> float:
+    """:func:`confidence` for validated ``1 <= rank <= n``, ``epsilon`` in (0, 1] (hot path)."""
+    if rank == 1:
+        if epsilon == 1.0:
+            return 1.0
+        # -expm1(n*log1p(-eps)) is 1-(1-eps)^n without cancellation for tiny epsilon
+        return float(-math.expm1(n * math.log1p(-epsilon)))
+    from scipy import stats
+
+    return float(stats.binom.sf(rank - 1, n, epsilon))
 
 
 def confidence(n: int, epsilon: float, *, rank: int = 1) -> float:
@@ -42,11 +46,7 @@ def confidence(n: int, epsilon: float, *, rank: int = 1) -> float:
     rank = check_positive_int("rank", rank)
     if rank > n:
         raise ValueError(f"rank must be <= n, got rank={rank} with n={n}")
-    if rank == 1:
-        return _confidence_rank1(n, epsilon)
-    from scipy import stats
-
-    return float(stats.binom.sf(rank - 1, n, epsilon))
+    return confidence_unchecked(n, epsilon, rank)
 
 
 def samples_needed(epsilon: float, confidence: float, *, rank: int = 1) -> int:
@@ -59,10 +59,9 @@ def samples_needed(epsilon: float, confidence: float, *, rank: int = 1) -> int:
     eps = check_probability("epsilon", epsilon)
     conf = check_probability("confidence", confidence, high_open=True)
     rank = check_positive_int("rank", rank)
-    target = conf
 
     def ok(n: int) -> bool:
-        return _conf_unchecked(n, eps, rank) >= target
+        return confidence_unchecked(n, eps, rank) >= conf
 
     if eps == 1.0:
         return rank
@@ -79,14 +78,6 @@ def samples_needed(epsilon: float, confidence: float, *, rank: int = 1) -> int:
         while n > rank and ok(n - 1):
             n -= 1
     return int(n)
-
-
-def _conf_unchecked(n: int, eps: float, rank: int) -> float:
-    if rank == 1:
-        return -math.expm1(n * math.log1p(-eps))
-    from scipy import stats
-
-    return float(stats.binom.sf(rank - 1, n, eps))
 
 
 def epsilon_for(n: int, confidence: float, *, rank: int = 1) -> float:

@@ -14,7 +14,12 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from nmpc_gap.certify._validation import as_generator, check_positive_int
+from nmpc_gap.certify._validation import (
+    as_generator,
+    check_nonnegative_float,
+    check_positive_float,
+    check_positive_int,
+)
 
 __all__ = ["Space", "Box", "Annulus", "Permutations", "Finite"]
 
@@ -127,12 +132,8 @@ class Annulus:
         c = np.asarray(center, dtype=float).reshape(-1)
         if c.shape != (2,) or not np.all(np.isfinite(c)):
             raise ValueError(f"center must be a finite point of shape (2,), got {center!r}")
-        r_min = float(r_min)
-        r_max = float(r_max)
-        if not (np.isfinite(r_min) and r_min >= 0):
-            raise ValueError(f"r_min must be finite and >= 0, got {r_min!r}")
-        if not (np.isfinite(r_max) and r_max > 0):
-            raise ValueError(f"r_max must be finite and > 0, got {r_max!r}")
+        r_min = check_nonnegative_float("r_min", r_min)
+        r_max = check_positive_float("r_max", r_max)
         if r_min > r_max:
             raise ValueError(f"r_min must be <= r_max, got r_min={r_min}, r_max={r_max}")
         c.setflags(write=False)
@@ -163,11 +164,17 @@ class Annulus:
         object.__setattr__(self, "bounds", b)
 
     @classmethod
-    def _trusted(
+    def unchecked(
         cls, center: np.ndarray, r_min: float, r_max: float, low: np.ndarray, high: np.ndarray
     ) -> Annulus:
-        """Construct without validation (hot paths whose arguments are valid by construction,
-        e.g. the MPC's waypoint set around a pose inside ``[low, high]``)."""
+        """The annulus around ``center[:2]`` clipped to the box ``[low, high]``, unvalidated.
+
+        For hot paths whose arguments are valid by construction (the MPC's waypoint set around
+        a pose inside ``[low, high]``, rebuilt every step): ``0 <= r_min <= r_max``, ``r_max >
+        0``, a finite centre whose annulus overlaps the box, and ``low`` / ``high`` float arrays
+        of shape (2,) (kept by reference, not copied). Nothing is checked; invalid arguments
+        give a space that samples wrongly. Use the constructor anywhere else.
+        """
         self = object.__new__(cls)
         c = np.array(center[:2], dtype=float)
         c.setflags(write=False)

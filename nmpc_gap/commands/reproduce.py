@@ -15,7 +15,7 @@ all        every target whose module exists
 
 Each target is a module ``nmpc_gap.experiments.<target>`` with ``run(out_dir, *, quick, seed,
 progress) -> dict`` that writes ``<target>.md``, ``<target>.json`` and its PNGs into ``out_dir``
-(see :mod:`nmpc_gap.experiments._report`). Adding a target means adding its module and, if it is
+(see :mod:`nmpc_gap.experiments.report`). Adding a target means adding its module and, if it is
 new, its name to :data:`TARGETS`. After the targets ran, ``out_dir/REPRODUCTION.md`` is written:
 the sections of this run in :data:`TARGETS` order, followed by sections that earlier runs left
 in ``out_dir`` (marked as such), so running the targets one at a time still gives a complete

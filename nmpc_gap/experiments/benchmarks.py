@@ -22,8 +22,7 @@ statistics use :func:`nmpc_gap.percentile_minimize_batch` / :func:`nmpc_gap.boun
 
 An extra row (not in the paper's table) runs Ackley on the wide domain ``[-32.768, 32.768]^2``
 of other collections; :mod:`nmpc_gap.experiments.functions` uses Wikipedia's ``[-5, 5]^2`` (the
-list the
-paper's names come from), and the extra row shows that the domain changes the outcome
+list the paper's names come from), and the extra row shows that the domain changes the outcome
 qualitatively.
 """
 
@@ -36,11 +35,14 @@ from typing import Any
 
 import numpy as np
 
-from nmpc_gap.certify.gap import bound_gap, bound_gap_batch, subset_costs, variance
+from nmpc_gap import reporting
+from nmpc_gap.certify.binomial import clopper_pearson
+from nmpc_gap.certify.gap import bound_gap, bound_gap_batch
 from nmpc_gap.certify.percentile import percentile_minimize, percentile_minimize_batch
 from nmpc_gap.certify.sample_size import confidence as theorem_confidence
 from nmpc_gap.certify.spaces import Box
-from nmpc_gap.experiments import _report
+from nmpc_gap.certify.subsets import subset_costs, variance
+from nmpc_gap.experiments import report
 from nmpc_gap.experiments.functions import BENCHMARKS, BenchmarkFunction, ackley
 
 __all__ = ["BenchmarkConfig", "EXTRA_FUNCTIONS", "run", "run_function"]
@@ -65,8 +67,8 @@ REFERENCE: dict[str, dict[str, float]] = {
     "levi13": {"best_tightness": 361.0},
     "himmelblau": {"best_tightness": 1070.0},
 }
-"""The project's earlier reference implementation (2000 trials per function; see the
-``bound_gap`` docstring): best-10 % held in 99.6-100 % of trials on every function."""
+"""Figures of a reference implementation of the same procedure (2000 trials per function; see
+the ``bound_gap`` docstring): best-10 % held in 99.6-100 % of trials on every function."""
 
 EXTRA_FUNCTIONS: dict[str, BenchmarkFunction] = {
     "ackley_wide": BenchmarkFunction(
@@ -139,18 +141,12 @@ def _time_single_calls(
     return out
 
 
-def run_function(
-    name: str, config: BenchmarkConfig, seed: int
-) -> tuple[list[dict[str, Any]], dict[str, dict[str, np.ndarray]]]:
-    """All rules for one benchmark; returns JSON rows and raw arrays (ratios, p estimates)."""
-    f = _function(name)
-    g_i1, g_p_samples, *g_rest = _report.spawn_generators(
-        [seed, _report.stream_key(name)], 2 + 3 * len(config.rules)
-    )
-    g_verify = dict(zip(config.rules, g_rest[0::3], strict=True))
-    g_p = dict(zip(config.rules, g_rest[1::3], strict=True))
-    g_time = dict(zip(config.rules, g_rest[2::3], strict=True))
-
+def _trials(
+    f: BenchmarkFunction, config: BenchmarkConfig, g_i1: np.random.Generator,
+    g_p_samples: np.random.Generator, g_verify: dict[str, np.random.Generator],
+    g_p: dict[str, np.random.Generator],
+) -> dict[str, Any]:
+    """``n_trials`` percentile solutions, each rule's bounds on them and the ``p`` estimates."""
     gaps_all: list[np.ndarray] = []
     max_i1: list[np.ndarray] = []
     max_best_d: list[np.ndarray] = []
@@ -179,71 +175,121 @@ def run_function(
                 d = subset_costs(batch.costs[i], config.subset, rule, g_p[rule])
                 p_hat[rule].append(float(np.mean(variance(mc_values, d) > gaps[i])))
         done += t
-    gaps = np.concatenate(gaps_all)
-    expected = theorem_confidence(config.n_verify, config.epsilon)
+    return {
+        "gaps": np.concatenate(gaps_all),
+        "max_i1": np.concatenate(max_i1),
+        "max_best_d": np.concatenate(max_best_d),
+        "bounds": {r: np.concatenate(b) for r, b in bounds.items()},
+        "subset_size": subset_size,
+        "p_hat": {r: np.asarray(p) for r, p in p_hat.items()},
+    }
+
+
+def _row(f: BenchmarkFunction, config: BenchmarkConfig, rule: str, trials: dict[str, Any],
+         ratio: np.ndarray, ms: np.ndarray) -> dict[str, Any]:
+    """The JSON row of one function and rule (``ratio``: bound / gap where the gap is > 0)."""
+    gaps, b, ph = trials["gaps"], trials["bounds"][rule], trials["p_hat"][rule]
+    k = int(np.sum(b >= gaps))
+    lo, hi = clopper_pearson(k, b.size)
+    return {
+        "function": f.name,
+        "label": f.label,
+        "dim": f.dim,
+        "domain": [float(f.space.low[0]), float(f.space.high[0])],
+        "minimum": f.minimum,
+        "rule": rule,
+        "n_percentile": config.n_percentile,
+        "n_verify": config.n_verify,
+        "subset": config.subset,
+        "subset_size": trials["subset_size"][rule],
+        "epsilon": config.epsilon,
+        "expected_success_probability": theorem_confidence(config.n_verify, config.epsilon),
+        "n_trials": int(b.size),
+        "successes": k,
+        "true_success_probability": k / b.size,
+        "clopper_pearson_95": [lo, hi],
+        "runtime_ms_median": float(np.median(ms)),
+        "runtime_ms_mean": float(np.mean(ms)),
+        "runtime_n_calls": int(ms.size),
+        "median_gap": float(np.median(gaps)),
+        "median_bound": float(np.median(b)),
+        "median_max_cost_I1": float(np.median(trials["max_i1"])),
+        "median_max_D_best": float(np.median(trials["max_best_d"])),
+        "tightness_median": float(np.median(ratio)),
+        "tightness_q10_q90": [float(np.quantile(ratio, 0.1)), float(np.quantile(ratio, 0.9))],
+        "p_estimate_trials": int(ph.size),
+        "p_estimate_samples": config.n_p_samples,
+        "p_median": float(np.median(ph)) if ph.size else None,
+        "p_below_epsilon_fraction": float(np.mean(ph < config.epsilon)) if ph.size else None,
+    }
+
+
+def run_function(
+    name: str, config: BenchmarkConfig, seed: int
+) -> tuple[list[dict[str, Any]], dict[str, dict[str, np.ndarray]]]:
+    """All rules for one benchmark; returns JSON rows and raw arrays (ratios, p estimates)."""
+    f = _function(name)
+    g_i1, g_p_samples, *g_rest = report.spawn_generators(
+        [seed, report.stream_key(name)], 2 + 3 * len(config.rules)
+    )
+    g_verify = dict(zip(config.rules, g_rest[0::3], strict=True))
+    g_p = dict(zip(config.rules, g_rest[1::3], strict=True))
+    g_time = dict(zip(config.rules, g_rest[2::3], strict=True))
+    trials = _trials(f, config, g_i1, g_p_samples, g_verify, g_p)
+    pos = trials["gaps"] > 0
     rows, raw = [], {}
     for rule in config.rules:
-        b = np.concatenate(bounds[rule])
-        ok = b >= gaps
-        k = int(ok.sum())
-        pos = gaps > 0
-        ratio = b[pos] / gaps[pos]
-        ph = np.asarray(p_hat[rule])
+        ratio = trials["bounds"][rule][pos] / trials["gaps"][pos]
         ms = _time_single_calls(f, config, rule, g_time[rule])
-        lo, hi = _report.clopper_pearson(k, b.size)
-        rows.append(
-            {
-                "function": f.name,
-                "label": f.label,
-                "dim": f.dim,
-                "domain": [float(f.space.low[0]), float(f.space.high[0])],
-                "minimum": f.minimum,
-                "rule": rule,
-                "n_percentile": config.n_percentile,
-                "n_verify": config.n_verify,
-                "subset": config.subset,
-                "subset_size": subset_size[rule],
-                "epsilon": config.epsilon,
-                "expected_success_probability": expected,
-                "n_trials": int(b.size),
-                "successes": k,
-                "true_success_probability": k / b.size,
-                "clopper_pearson_95": [lo, hi],
-                "runtime_ms_median": float(np.median(ms)),
-                "runtime_ms_mean": float(np.mean(ms)),
-                "runtime_n_calls": int(ms.size),
-                "median_gap": float(np.median(gaps)),
-                "median_bound": float(np.median(b)),
-                "median_max_cost_I1": float(np.median(np.concatenate(max_i1))),
-                "median_max_D_best": float(np.median(np.concatenate(max_best_d))),
-                "tightness_median": float(np.median(ratio)),
-                "tightness_q10_q90": [float(np.quantile(ratio, 0.1)),
-                                      float(np.quantile(ratio, 0.9))],
-                "p_estimate_trials": int(ph.size),
-                "p_estimate_samples": config.n_p_samples,
-                "p_median": float(np.median(ph)) if ph.size else None,
-                "p_below_epsilon_fraction": float(np.mean(ph < config.epsilon))
-                if ph.size else None,
-            }
-        )
-        raw[rule] = {"ratio": ratio, "p_hat": ph}
+        rows.append(_row(f, config, rule, trials, ratio, ms))
+        raw[rule] = {"ratio": ratio, "p_hat": trials["p_hat"][rule]}
     return rows, raw
+
+
+_STYLE = {"best": ("tab:red", "o", -0.15), "random": ("tab:blue", "s", 0.15)}
+"""Colour, marker and x offset of each subset rule in the figure."""
+
+
+def _style(rule: str) -> tuple[str, str, float]:
+    return _STYLE.get(rule, ("gray", "^", 0.0))
+
+
+def _rule_boxes(ax: Any, x: np.ndarray, data_of: Any, config: BenchmarkConfig,
+                fliers: bool) -> None:
+    """One box per function and rule; ``data_of(rule)`` gives the per-function arrays."""
+    for rule in config.rules:
+        color, _, dx = _style(rule)
+        extra = {"flierprops": {"markersize": 3, "markeredgecolor": color}} if fliers else {}
+        bp = ax.boxplot(data_of(rule), positions=x + dx, widths=0.25, showfliers=fliers,
+                        patch_artist=True, manage_ticks=False, **extra)
+        for box in bp["boxes"]:
+            box.set(facecolor=color, alpha=0.45)
+        for med in bp["medians"]:
+            med.set(color="black")
+        ax.plot([], [], color=color, lw=6, alpha=0.45, label=f"'{rule}'")
+
+
+def _label_axis(ax: Any, x: np.ndarray, labels: list[str], ylabel: str, title: str,
+                ncol: int) -> None:
+    ax.set_xticks(x, labels, rotation=20)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=ncol, fontsize=8)
 
 
 def _figure(
     out_dir: pathlib.Path, rows: list[dict[str, Any]], raw: dict[str, Any],
     config: BenchmarkConfig,
 ) -> pathlib.Path:
-    fig, axes = _report.new_figure((15.0, 5.8), 1, 3)
+    fig, axes = report.new_figure((15.0, 5.8), 1, 3)
     names = list(config.functions)
     labels = [_function(n).label for n in names]
     x = np.arange(len(names))
-    style = {"best": ("tab:red", "o", -0.15), "random": ("tab:blue", "s", 0.15)}
     by = {(r["function"], r["rule"]): r for r in rows}
 
     ax = axes[0, 0]
     for rule in config.rules:
-        color, marker, dx = style.get(rule, ("gray", "^", 0.0))
+        color, marker, dx = _style(rule)
         y = np.array([by[(n, rule)]["true_success_probability"] for n in names])
         ci = np.array([by[(n, rule)]["clopper_pearson_95"] for n in names])
         ax.errorbar(x + dx, y, yerr=[y - ci[:, 0], ci[:, 1] - y], fmt=marker, color=color,
@@ -251,76 +297,52 @@ def _figure(
     expected = rows[0]["expected_success_probability"]
     ax.axhline(expected, color="black", ls="--", lw=1.2,
                label=f"expected 1-(1-eps)^N_v = {expected:.3f}")
-    ax.set_xticks(x, labels, rotation=20)
     ax.set_ylim(-0.03, 1.05)
-    ax.set_ylabel("true success probability P[bound >= gap] (-)")
-    ax.set_title(f"(a) Success over {rows[0]['n_trials']} trials per row")
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2, fontsize=8)
+    _label_axis(ax, x, labels, "true success probability P[bound >= gap] (-)",
+                f"(a) Success over {rows[0]['n_trials']} trials per row", 2)
     ax.grid(alpha=0.3)
 
     ax = axes[0, 1]
-    for rule in config.rules:
-        color, _, dx = style.get(rule, ("gray", "^", 0.0))
-        data = [np.log10(raw[n][rule]["ratio"]) for n in names]
-        bp = ax.boxplot(data, positions=x + dx, widths=0.25, showfliers=False,
-                        patch_artist=True, manage_ticks=False)
-        for box in bp["boxes"]:
-            box.set(facecolor=color, alpha=0.45)
-        for med in bp["medians"]:
-            med.set(color="black")
-        ax.plot([], [], color=color, lw=6, alpha=0.45, label=f"'{rule}'")
+    _rule_boxes(ax, x, lambda rule: [np.log10(raw[n][rule]["ratio"]) for n in names], config,
+                fliers=False)
     ax.axhline(0.0, color="black", ls="--", lw=1.2, label="bound = true gap")
-    ax.set_xticks(x, labels, rotation=20)
-    ax.set_ylabel("log10(bound / true gap) (-)")
-    ax.set_title("(b) Tightness (box: quartiles, whiskers: 1.5 IQR)")
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize=8)
+    _label_axis(ax, x, labels, "log10(bound / true gap) (-)",
+                "(b) Tightness (box: quartiles, whiskers: 1.5 IQR)", 3)
     ax.grid(alpha=0.3)
 
     ax = axes[0, 2]
     floor = 1.0 / config.n_p_samples
-    for rule in config.rules:
-        color, _, dx = style.get(rule, ("gray", "^", 0.0))
-        data = [np.maximum(raw[n][rule]["p_hat"], floor) for n in names]
-        bp = ax.boxplot(data, positions=x + dx, widths=0.25, showfliers=True,
-                        patch_artist=True, manage_ticks=False,
-                        flierprops={"markersize": 3, "markeredgecolor": color})
-        for box in bp["boxes"]:
-            box.set(facecolor=color, alpha=0.45)
-        for med in bp["medians"]:
-            med.set(color="black")
-        ax.plot([], [], color=color, lw=6, alpha=0.45, label=f"'{rule}'")
+    _rule_boxes(ax, x, lambda rule: [np.maximum(raw[n][rule]["p_hat"], floor) for n in names],
+                config, fliers=True)
     ax.axhline(config.epsilon, color="black", ls="--", lw=1.2,
                label=f"epsilon = {config.epsilon} (assumed p lower bound)")
     ax.set_yscale("log")
-    ax.set_xticks(x, labels, rotation=20)
-    ax.set_ylabel(f"p, Monte Carlo ({config.n_p_samples} samples; 0 shown at 1/M) (-)")
-    ax.set_title(f"(c) Baseline probability p (eq. min_prob), {config.n_p_trials} trials")
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=3, fontsize=8)
+    _label_axis(ax, x, labels,
+                f"p, Monte Carlo ({config.n_p_samples} samples; 0 shown at 1/M) (-)",
+                f"(c) Baseline probability p (eq. min_prob), {config.n_p_trials} trials", 3)
     ax.grid(alpha=0.3, which="major")
     fig.suptitle(
         f"Benchmark functions, N_p = {config.n_percentile}, N_v = {config.n_verify}, "
         f"{100 * config.subset:.0f} % subset, epsilon = {config.epsilon} "
         "(cf. paper Table benchmark data)"
     )
-    return _report.save_figure(fig, out_dir / "benchmarks.png")
+    return report.save_figure(fig, out_dir / "benchmarks.png")
 
 
 def run(
     out_dir: pathlib.Path, *, quick: bool = False, seed: int = 0, progress: bool = True
 ) -> dict[str, Any]:
     """Reproduce Table benchmark data; write ``benchmarks.md/.json/.png`` to ``out_dir``."""
-    timer = _report.Timer()
-    out_dir = pathlib.Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    job = report.Job.start(out_dir, TARGET, quick=quick, seed=seed)
     config = BenchmarkConfig.quick() if quick else BenchmarkConfig()
     rows: list[dict[str, Any]] = []
     raw: dict[str, Any] = {}
-    for name in _report.progress_bar(config.functions, desc="benchmarks", enabled=progress,
-                                     total=len(config.functions)):
+    for name in reporting.progress(config.functions, desc="benchmarks", enabled=progress,
+                                   total=len(config.functions)):
         r, a = run_function(name, config, seed)
         rows += r
         raw[name] = a
-    fig_path = _figure(out_dir, rows, raw, config)
+    fig_path = _figure(job.out_dir, rows, raw, config)
     data = {
         "config": asdict(config),
         "rows": rows,
@@ -329,10 +351,7 @@ def run(
         "reference_implementation": REFERENCE,
         "figures": [fig_path.name],
     }
-    md = _markdown(rows, config)
-    return _report.write_outputs(
-        out_dir, TARGET, markdown=md, data=data, quick=quick, seed=seed, elapsed=timer.elapsed
-    )
+    return job.finish(markdown=_markdown(rows, config), data=data)
 
 
 def _success(r: dict[str, Any]) -> str:
@@ -340,12 +359,10 @@ def _success(r: dict[str, Any]) -> str:
     return f"{r['true_success_probability']:.4f} [{lo:.4f}, {hi:.4f}]"
 
 
-def _markdown(rows: list[dict[str, Any]], config: BenchmarkConfig) -> str:
-    by = {(r["function"], r["rule"]): r for r in rows}
-    names = list(config.functions)
-    n_trials = rows[0]["n_trials"]
+def _success_table(by: dict[tuple[str, str], dict[str, Any]], config: BenchmarkConfig) -> str:
+    """The paper's table with our success probabilities and runtimes beside it."""
     t1 = []
-    for n in names:
+    for n in config.functions:
         best, rnd = by[(n, "best")], by[(n, "random")]
         f = _function(n)
         paper = PAPER_ROWS.get(n)
@@ -359,76 +376,92 @@ def _markdown(rows: list[dict[str, Any]], config: BenchmarkConfig) -> str:
             f"{best['runtime_ms_median']:.3f} / {rnd['runtime_ms_median']:.3f}",
             f"{paper['runtime_ms']:.2f}" if paper else "—",
         ))
-    table1 = _report.markdown_table(
+    return reporting.markdown_table(
         ["name", "domain", "N_p", "N_v", "expected (ours)", "expected (paper)",
          "true, 'best' [95 % CI]", "true, 'random' [95 % CI]", "true (paper)",
          "runtime ms, best / random (median)", "runtime ms (paper)"],
         t1,
     )
+
+
+def _tightness_table(by: dict[tuple[str, str], dict[str, Any]], config: BenchmarkConfig) -> str:
+    """Tightness and ``p`` per function and rule, with the reference implementation's figures."""
+    fmt = reporting.fmt
     t2 = []
-    for n in names:
+    for n in config.functions:
         ref = REFERENCE.get(n, {})
         for rule in config.rules:
             r = by[(n, rule)]
             q10, q90 = r["tightness_q10_q90"]
             ref_s = "—"
             if rule == "best" and "best_tightness" in ref:
-                ref_s = f"{_report.fmt(ref['best_tightness'], 3)}x"
+                ref_s = f"{fmt(ref['best_tightness'], 3)}x"
             if rule == "random" and "random_success" in ref:
                 ref_s = f"success {100 * ref['random_success']:g} %"
             t2.append((
                 _function(n).label, rule, r["median_gap"],
-                f"{_report.fmt(r['tightness_median'], 3)}x",
-                f"[{_report.fmt(q10, 3)}, {_report.fmt(q90, 3)}]",
-                _report.fmt(r["p_median"], 3),
+                f"{fmt(r['tightness_median'], 3)}x",
+                f"[{fmt(q10, 3)}, {fmt(q90, 3)}]",
+                fmt(r["p_median"], 3),
                 f"{100 * r['p_below_epsilon_fraction']:.0f} %",
                 f"{r['runtime_ms_mean']:.3f}",
                 ref_s,
             ))
-    table2 = _report.markdown_table(
+    return reporting.markdown_table(
         ["name", "rule", "median true gap", "median bound/gap", "10-90 % of bound/gap",
          "median p (MC)", "trials with p < epsilon", "runtime ms (mean)",
          "reference impl."],
         t2,
     )
-    bad_best = [by[(n, "best")] for n in names
-                if by[(n, "best")]["clopper_pearson_95"][1] < by[(n, "best")][
-                    "expected_success_probability"]]
-    bad_rnd = [by[(n, "random")] for n in names
-               if by[(n, "random")]["clopper_pearson_95"][1] < by[(n, "random")][
-                   "expected_success_probability"]]
+
+
+def _below_expected(by: dict[tuple[str, str], dict[str, Any]], names: list[str],
+                    rule: str) -> str:
+    """The rows of ``rule`` whose 95 % interval lies entirely below the expected value."""
+    fmt = reporting.fmt
+    rs = [by[(n, rule)] for n in names
+          if by[(n, rule)]["clopper_pearson_95"][1] < by[(n, rule)]["expected_success_probability"]]
+    return ", ".join(f"{r['label']} ({r['true_success_probability']:.3f}, median p "
+                     f"{fmt(r['p_median'], 2)})" for r in rs) or "none"
+
+
+def _ackley_text(ack: dict[str, Any] | None, wide: dict[str, Any] | None) -> str:
+    """The note on Ackley's two domains (empty without both rows)."""
+    if ack is None or wide is None:
+        return ""
+    fmt = reporting.fmt
+    return f"""
+- *Ackley's domain matters.* `nmpc_gap.experiments.functions` searches Ackley on [-5, 5]^2
+  (Wikipedia's list of test functions, which the paper's names "Levi N.13" and "Himmelblau"
+  point to); there the best rule held in {100 * ack['true_success_probability']:.1f} % of
+  trials (tightness {fmt(ack['tightness_median'], 3)}x, reference implementation 4x). On the
+  wider [-32.768, 32.768]^2 of other collections (extra row "Ack wide") Ackley is a plateau near
+  20-22 with a narrow funnel. A bound can be at most about max J - max D; there the best-10 %
+  subset reaches up to {wide['median_max_D_best']:.1f} while J stays below ~22.3 (median max of
+  I_1 {wide['median_max_cost_I1']:.1f}), so the bound (median {wide['median_bound']:.2f})
+  usually cannot reach the gap (median {wide['median_gap']:.2f}): p falls below epsilon (median
+  p {fmt(wide['p_median'], 2)}) and the bound held in only
+  {100 * wide['true_success_probability']:.1f} % of trials. The paper's "≈ 1" for Ackley is
+  consistent with [-5, 5]^2 only."""
+
+
+def _markdown(rows: list[dict[str, Any]], config: BenchmarkConfig) -> str:
+    fmt = reporting.fmt
+    by = {(r["function"], r["rule"]): r for r in rows}
+    names = list(config.functions)
+    n_trials = rows[0]["n_trials"]
+    table1, table2 = _success_table(by, config), _tightness_table(by, config)
     paper_best = [by[(n, "best")] for n in names if n in PAPER_ROWS]
     lo_best = min(r["true_success_probability"] for r in paper_best)
     hi_best = max(r["true_success_probability"] for r in paper_best)
     med_ms = float(np.median([by[(n, "best")]["runtime_ms_median"] for n in names]))
-    ack, wide = by.get(("ackley", "best")), by.get(("ackley_wide", "best"))
-
-    def listing(rs: list[dict[str, Any]]) -> str:
-        return ", ".join(f"{r['label']} ({r['true_success_probability']:.3f}, median p "
-                         f"{_report.fmt(r['p_median'], 2)})" for r in rs) or "none"
-
+    ack_text = _ackley_text(by.get(("ackley", "best")), by.get(("ackley_wide", "best")))
     tight_text = "; ".join(
-        f"{by[(n, 'best')]['label']} median bound {_report.fmt(by[(n, 'best')]['median_bound'], 3)}"
-        f" vs median max D {_report.fmt(by[(n, 'best')]['median_max_D_best'], 3)} and gap "
-        f"{_report.fmt(by[(n, 'best')]['median_gap'], 3)}"
+        f"{by[(n, 'best')]['label']} median bound {fmt(by[(n, 'best')]['median_bound'], 3)}"
+        f" vs median max D {fmt(by[(n, 'best')]['median_max_D_best'], 3)} and gap "
+        f"{fmt(by[(n, 'best')]['median_gap'], 3)}"
         for n in names if n in ("beale", "himmelblau", "levi13")
     ) or "see the table"
-    ack_text = ""
-    if ack is not None and wide is not None:
-        ack_text = f"""
-- *Ackley's domain matters.* `nmpc_gap.experiments.functions` searches Ackley on [-5, 5]^2
-(Wikipedia's list
-  of test functions, which the paper's names "Levi N.13" and "Himmelblau" point to); there the
-  best rule held in {100 * ack['true_success_probability']:.1f} % of trials (tightness
-  {_report.fmt(ack['tightness_median'], 3)}x, reference implementation 4x). On the wider
-  [-32.768, 32.768]^2 of other collections (extra row "Ack wide") Ackley is a plateau near 20-22
-  with a narrow funnel. A bound can be at most about max J - max D; there the best-10 % subset
-  reaches up to {wide['median_max_D_best']:.1f} while J stays below ~22.3 (median max of I_1
-  {wide['median_max_cost_I1']:.1f}), so the bound (median {wide['median_bound']:.2f}) usually
-  cannot reach the gap (median {wide['median_gap']:.2f}): p falls below epsilon (median p
-  {_report.fmt(wide['p_median'], 2)}) and the bound held in only
-  {100 * wide['true_success_probability']:.1f} % of trials. The paper's "≈ 1" for Ackley is
-  consistent with [-5, 5]^2 only."""
     return f"""## Benchmark functions (Table benchmark data, Theorem 2)
 
 Setup as in paper Section IV-B: N_p = {config.n_percentile} uniform samples for the percentile
@@ -438,16 +471,15 @@ solution, the variance function on a {100 * config.subset:.0f} % subset D of I_1
 {rows[0]['expected_success_probability']:.4f} if p >= epsilon. {n_trials} trials per function and
 subset rule; both rules use the same percentile solutions (same I_1 and true gaps). Domains are
 those of `nmpc_gap.experiments.functions` (global minimum 0 for all). "true" = fraction of trials
-with
-bound >= true gap, with a 95 % Clopper-Pearson interval. Runtime = one `percentile_minimize` plus
-one `bound_gap` call, median over {config.n_timing} single-call trials on this machine (the
+with bound >= true gap, with a 95 % Clopper-Pearson interval. Runtime = one `percentile_minimize`
+plus one `bound_gap` call, median over {config.n_timing} single-call trials on this machine (the
 {n_trials}-trial statistics themselves use the batched functions).
 
 {table1}
 
 *Tightness and the baseline probability p* (p estimated by Monte Carlo with
 {config.n_p_samples} uniform samples for the first {config.n_p_trials} trials; "reference impl."
-= the project's earlier reference implementation, 2000 trials, which held in 99.6-100 % of
+= a reference implementation of the same procedure, 2000 trials, which held in 99.6-100 % of
 trials with the best rule):
 
 {table2}
@@ -461,14 +493,14 @@ trials with the best rule):
   implementation and hardware are not stated.
 - *True success probability, best rule.* Paper functions: {lo_best:.4f} to {hi_best:.4f}.
   Rows whose 95 % interval lies entirely below the expected
-  {rows[0]['expected_success_probability']:.3f}: {listing(bad_best)}. Everywhere else the
-  bound held (nearly) always, as in the paper's "≈ 1":
+  {rows[0]['expected_success_probability']:.3f}: {_below_expected(by, names, "best")}.
+  Everywhere else the bound held (nearly) always, as in the paper's "≈ 1":
   with the lowest costs in D, V is large wherever J is far above the best samples, so p is far
   above epsilon (median p in the table) and 300 samples almost surely find such a point.
-- *Random rule.* Rows below the expected value: {listing(bad_rnd)}. A random 10 % of I_1
-  spreads D over the whole cost range, V is then small almost everywhere and p can fall below
-  epsilon = 0.01, which voids Theorem 2's premise (Assumption fairness with p >= epsilon); the
-  paper's table is reproduced only by the best rule.{ack_text}
+- *Random rule.* Rows below the expected value: {_below_expected(by, names, "random")}. A
+  random 10 % of I_1 spreads D over the whole cost range, V is then small almost everywhere and
+  p can fall below epsilon = 0.01, which voids Theorem 2's premise (Assumption fairness with
+  p >= epsilon); the paper's table is reproduced only by the best rule.{ack_text}
 - *Tightness* (not reported by the paper). With the best rule the bound is essentially the
   largest sampled cost minus max D, i.e. it measures the cost range rather than the gap, so it
   is valid but loose where the range is large compared with the gap: {tight_text}. Only 10-D

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nmpc_gap.certify.spaces import Box
+from nmpc_gap.certify.spaces import Box, Space
 
 __all__ = [
     "BenchmarkFunction",
@@ -87,7 +87,8 @@ class BenchmarkFunction:
     name: str
     label: str
     cost: Callable[[np.ndarray], np.ndarray]
-    space: Box
+    space: Space
+    """The search domain (a :class:`Box` for the functions of :data:`BENCHMARKS`)."""
     minimum: float
     minimizer: tuple[float, ...]
 

@@ -20,7 +20,8 @@ import pathlib
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from nmpc_gap.experiments import _report
+from nmpc_gap import reporting
+from nmpc_gap.experiments import report
 
 __all__ = ["NMPCConfig", "run"]
 
@@ -55,77 +56,93 @@ def run(
     out_dir: pathlib.Path, *, quick: bool = False, seed: int = 0, progress: bool = True
 ) -> dict[str, Any]:
     """Reproduce Fig. mpc_gap_info; write ``nmpc.md/.json/.png`` and the certificates."""
-    from nmpc_gap.calibration import calibrate, plot_validation, validate
+    from nmpc_gap.calibration import plot_validation, run_calibration, validate_many
 
-    timer = _report.Timer()
-    out_dir = pathlib.Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    job = report.Job.start(out_dir, TARGET, quick=quick, seed=seed)
+    out_dir = job.out_dir
     config = NMPCConfig.quick() if quick else NMPCConfig()
-    certs = calibrate(
+    certs = run_calibration(
         config.n_environments,
         list(config.n_samples),
         config.epsilon,
         seed=seed,
         workers=config.workers,
         progress=progress,
-    )
+    ).certificates
     cert_dir = out_dir / "nmpc_certificates"
     cert_dir.mkdir(exist_ok=True)
     for n, cert in certs.items():
         cert.to_json(cert_dir / f"certificate_np{n}.json")
-    t_cal = timer.elapsed
-    results = validate(
+    t_cal = job.elapsed
+    results = validate_many(
         [certs[n] for n in config.n_samples],
         config.n_validation,
         seed=seed,
         workers=config.workers,
         progress=progress,
     )
-    t_val = timer.elapsed - t_cal
+    t_val = job.elapsed - t_cal
     fig = plot_validation(list(results.values()))
     fig.suptitle(
         f"Theorem 3 for the percentile NMPC: R = {config.n_environments} calibration "
         f"environments, {config.n_validation} validation environments"
     )
-    _report.save_figure(fig, out_dir / "nmpc.png")
+    report.save_figure(fig, out_dir / "nmpc.png")
 
-    rows, table = [], []
-    for n in config.n_samples:
-        cert, val = certs[n], results[n]
-        lo, hi = val.interval
-        rows.append(
-            {
-                "n_samples": n,
-                "bound": cert.bound,
-                "confidence": cert.confidence,
-                "cutoff_99": val.cutoff,
-                "fraction_under": val.fraction_under,
-                "interval": [lo, hi],
-                "bound_covers_cutoff": val.bound_covers_cutoff,
-                "consistent": val.consistent,
-                "validation_environments": val.n_environments,
-                "validation_failures": val.failures,
-                "calibration_failures": cert.failures,
-                "median_gap": float(val.to_dict()["gap_summary"]["median"] or 0.0),
-                "reference": cert.reference.get("dense_check"),
-            }
-        )
-        table.append(
-            [
-                n,
-                _report.fmt(cert.bound),
-                f"{cert.confidence:.4f}",
-                "~0.03" if n == 300 else "(figure)",
-                _report.fmt(val.cutoff),
-                "yes" if val.bound_covers_cutoff else "**no**",
-                f"{val.fraction_under:.5f} [{lo:.5f}, {hi:.5f}]",
-                val.n_environments,
-            ]
-        )
+    rows = [_row(n, certs[n], results[n]) for n in config.n_samples]
+    table = [_table_row(n, certs[n], results[n]) for n in config.n_samples]
     bounds = [r["bound"] for r in rows]
     decreasing = all(a >= b for a, b in zip(bounds, bounds[1:], strict=False))
     covered = all(r["bound_covers_cutoff"] for r in rows)
-    md = "\n".join(
+    md = _markdown(config, table, covered, decreasing)
+    data = {
+        "config": asdict(config),
+        "rows": rows,
+        "bound_covers_cutoff_all": covered,
+        "bound_decreasing": decreasing,
+        "paper_bound_np300": PAPER_BOUND_NP300,
+        "timing_s": {"calibration": t_cal, "validation": t_val},
+    }
+    return job.finish(markdown=md, data=data)
+
+
+def _row(n: int, cert: Any, val: Any) -> dict[str, Any]:
+    """The JSON row of the controller with ``N_p = n``: its certificate and validation."""
+    lo, hi = val.interval
+    return {
+        "n_samples": n,
+        "bound": cert.bound,
+        "confidence": cert.confidence,
+        "cutoff_99": val.cutoff,
+        "fraction_under": val.fraction_under,
+        "interval": [lo, hi],
+        "bound_covers_cutoff": val.bound_covers_cutoff,
+        "consistent": val.consistent,
+        "validation_environments": val.n_environments,
+        "validation_failures": val.failures,
+        "calibration_failures": cert.failures,
+        "median_gap": float(val.to_dict()["gap_summary"]["median"] or 0.0),
+        "reference": cert.reference.get("dense_check"),
+    }
+
+
+def _table_row(n: int, cert: Any, val: Any) -> list[Any]:
+    lo, hi = val.interval
+    return [
+        n,
+        reporting.fmt(cert.bound),
+        f"{cert.confidence:.4f}",
+        "~0.03" if n == 300 else "(figure)",
+        reporting.fmt(val.cutoff),
+        "yes" if val.bound_covers_cutoff else "**no**",
+        f"{val.fraction_under:.5f} [{lo:.5f}, {hi:.5f}]",
+        val.n_environments,
+    ]
+
+
+def _markdown(config: NMPCConfig, table: list[list[Any]], covered: bool,
+              decreasing: bool) -> str:
+    return "\n".join(
         [
             "## NMPC: certified per-step optimality gap (Fig. mpc_gap_info)",
             "",
@@ -137,7 +154,7 @@ def run(
             "`nmpc_gap.calibration.reference`). Figure: `nmpc.png`; certificates: "
             "`nmpc_certificates/`.",
             "",
-            _report.markdown_table(
+            reporting.markdown_table(
                 [
                     "N_p",
                     "certified bound (m)",
@@ -164,15 +181,4 @@ def run(
             "hard environment (e.g. a narrow feasible set the N_p samples barely hit) sets it; "
             "the certificate's `gap_summary` and the JSON show the whole distribution.",
         ]
-    )
-    data = {
-        "config": asdict(config),
-        "rows": rows,
-        "bound_covers_cutoff_all": covered,
-        "bound_decreasing": decreasing,
-        "paper_bound_np300": PAPER_BOUND_NP300,
-        "timing_s": {"calibration": t_cal, "validation": t_val},
-    }
-    return _report.write_outputs(
-        out_dir, TARGET, markdown=md, data=data, quick=quick, seed=seed, elapsed=timer.elapsed
     )

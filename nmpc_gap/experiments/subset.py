@@ -26,10 +26,11 @@ from typing import Any
 
 import numpy as np
 
-from nmpc_gap.certify.gap import subset_costs, variance
+from nmpc_gap import reporting
 from nmpc_gap.certify.percentile import percentile_minimize
 from nmpc_gap.certify.sample_size import samples_needed
-from nmpc_gap.experiments import _report
+from nmpc_gap.certify.subsets import subset_costs, variance
+from nmpc_gap.experiments import report
 from nmpc_gap.experiments.functions import get_benchmark
 
 __all__ = ["SubsetConfig", "grid_points", "run"]
@@ -91,7 +92,7 @@ def _figure(
     from matplotlib.patches import Patch
 
     n_cols = len(config.fractions)
-    fig, axes = _report.new_figure((3.6 * n_cols, 8.4), 2, n_cols, sharex=True, sharey=True)
+    fig, axes = report.new_figure((3.6 * n_cols, 8.4), 2, n_cols, sharex=True, sharey=True)
     cmap = ListedColormap(["#ececec", "#ff8c00"])
     lo, hi = f.space.low, f.space.high
     extent = (lo[0], hi[0], lo[1], hi[1])
@@ -136,21 +137,19 @@ def _figure(
         "subset of the same size)",
         fontsize=11,
     )
-    return _report.save_figure(fig, out_dir / "subset.png")
+    return report.save_figure(fig, out_dir / "subset.png")
 
 
 def run(
     out_dir: pathlib.Path, *, quick: bool = False, seed: int = 0, progress: bool = True
 ) -> dict[str, Any]:
     """Reproduce Fig. changing_V; write ``subset.md/.json/.png`` to ``out_dir``."""
-    timer = _report.Timer()
-    out_dir = pathlib.Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    job = report.Job.start(out_dir, TARGET, quick=quick, seed=seed)
     config = SubsetConfig.quick() if quick else SubsetConfig()
     f = get_benchmark(config.function)
     if f.dim != 2:
         raise ValueError(f"function must be 2-D for the subset study, got {f.name} ({f.dim}-D)")
-    g_percentile, g_random = _report.spawn_generators([seed, _report.stream_key(TARGET)], 2)
+    g_percentile, g_random = report.spawn_generators([seed, report.stream_key(TARGET)], 2)
     res = percentile_minimize(f.cost, f.space, config.n_percentile, rng=g_percentile)
     gap = res.cost - f.minimum
     points, _ = grid_points(f.space.low, f.space.high, config.grid)
@@ -160,8 +159,8 @@ def run(
     rows: list[dict[str, Any]] = []
     masks: dict[tuple[str, float], np.ndarray] = {}
     members: dict[tuple[str, float], np.ndarray] = {}
-    for chi in _report.progress_bar(config.fractions, desc="subset", enabled=progress,
-                                    total=len(config.fractions)):
+    for chi in reporting.progress(config.fractions, desc="subset", enabled=progress,
+                                  total=len(config.fractions)):
         d_best = subset_costs(res.costs, chi, "best")
         above = variance(grid_costs, d_best) > gap
         masks[("best", chi)] = above.reshape(shape)
@@ -189,7 +188,7 @@ def run(
         )
     p_seq = [r["p_best"] for r in rows]
     rnd_seq = [r["p_random_mean"] for r in rows]
-    fig_path = _figure(out_dir, config, f, res, rows, masks, members)
+    fig_path = _figure(job.out_dir, config, f, res, rows, masks, members)
     data = {
         "config": asdict(config),
         "function": {"name": f.name, "domain": [f.space.low, f.space.high],
@@ -205,15 +204,12 @@ def run(
                   "fractions": [1, 0.5, 0.25, 0.1, 0.05],
                   "p_values": "given only in the figure titles, not in the text"},
     }
-    md = _markdown(data, config)
-    return _report.write_outputs(
-        out_dir, TARGET, markdown=md, data=data, quick=quick, seed=seed, elapsed=timer.elapsed
-    )
+    return job.finish(markdown=_markdown(data, config), data=data)
 
 
 def _markdown(d: dict[str, Any], config: SubsetConfig) -> str:
     rows = d["rows"]
-    table = _report.markdown_table(
+    table = reporting.markdown_table(
         ["chi", "|D|", "p, best (figure)", "N_v(0.999) for that p",
          f"p, random (mean [min, max] of {config.n_random_draws} draws)", "paper"],
         [

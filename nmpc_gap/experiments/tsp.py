@@ -13,9 +13,8 @@ What this module does:
   start at node 0. A closed tour's length is invariant under rotation and every tour has exactly
   10 rotations among the paper's ``10!`` orderings, so the tour-length distribution (and hence
   every probability in Theorems 1-2) is identical to the paper's uniform law over ``10!``.
-* Exact optimum ``J*`` and exact ``p`` by enumerating all ``9! = 362,880`` tours (vectorised:
-  :func:`all_tours` builds the orderings by insertion, :func:`tour_lengths` sums edge lengths in
-  row chunks).
+* Exact optimum ``J*`` and exact ``p`` by enumerating all ``9! = 362,880`` tours (the cost
+  model and the enumeration are in :mod:`nmpc_gap.experiments.tours`).
 * ``D``: ``subset_rule="best"`` with ``subset=0.1`` (500 of the 5000 costs of ``I_1``); the paper
   does not say how ``D`` was built, only that ``chi = 0.1`` "proved most effective".
   ``p`` for other rules and sizes is reported as well.
@@ -33,24 +32,17 @@ from typing import Any
 
 import numpy as np
 
-from nmpc_gap.certify.gap import subset_costs, variance
+from nmpc_gap import reporting
+from nmpc_gap.certify.binomial import clopper_pearson
 from nmpc_gap.certify.percentile import percentile_minimize
 from nmpc_gap.certify.sample_size import confidence as theorem_confidence
 from nmpc_gap.certify.sample_size import samples_needed
 from nmpc_gap.certify.spaces import Permutations
-from nmpc_gap.experiments import _report
+from nmpc_gap.certify.subsets import subset_costs, variance
+from nmpc_gap.experiments import report
+from nmpc_gap.experiments.tours import TourLength, enumerate_tours, random_nodes
 
-__all__ = [
-    "TSPConfig",
-    "TourLength",
-    "TourEnumeration",
-    "all_tours",
-    "distance_matrix",
-    "tour_lengths",
-    "enumerate_tours",
-    "random_nodes",
-    "run",
-]
+__all__ = ["TSPConfig", "run"]
 
 TARGET = "tsp"
 
@@ -67,8 +59,8 @@ PAPER_VALUES: dict[str, Any] = {
     "n_coverage_trials": 2000,
 }
 
-MAX_ENUMERATION_NODES = 12
-"""``all_tours`` refuses more nodes: 11! rows of 12 int8 are already 479 MB."""
+STAGES = ("enumerate + percentile", "bound trials", "coverage", "subset/seed sweep")
+"""The stages of :func:`run`, as the progress bar shows them."""
 
 
 @dataclass(frozen=True)
@@ -82,7 +74,7 @@ class TSPConfig:
     subset: float = 0.1
     """Fraction ``chi`` of ``I_1`` kept in ``D`` (eq. variance)."""
     subset_rule: str = "best"
-    """How ``D`` is chosen from ``I_1`` (see :func:`nmpc_gap.certify.gap.subset_costs`)."""
+    """How ``D`` is chosen from ``I_1`` (see :func:`nmpc_gap.certify.subsets.subset_costs`)."""
     confidences: tuple[float, ...] = (0.7, 0.999)
     """Confidences of the two scatter panels (eq. prob_bound_gap with ``epsilon = p``)."""
     n_bound_trials: int = 100
@@ -106,122 +98,12 @@ class TSPConfig:
         return cls(n_extra_seeds=1, n_random_subsets=2)
 
 
-# --------------------------------------------------------------------------- tours & lengths
-
-
-def distance_matrix(nodes: np.ndarray) -> np.ndarray:
-    """Euclidean distances ``(n, n)`` between the rows of ``nodes`` ``(n, 2)``."""
-    nodes = np.asarray(nodes, dtype=float)
-    if nodes.ndim != 2 or nodes.shape[0] < 2:
-        raise ValueError(f"nodes must have shape (n, d) with n >= 2, got shape {nodes.shape}")
-    return np.linalg.norm(nodes[:, None, :] - nodes[None, :, :], axis=-1)
-
-
-def all_tours(n_nodes: int, first: int = 0) -> np.ndarray:
-    """All ``(n_nodes-1)!`` orderings of ``0..n_nodes-1`` that start with ``first``.
-
-    Built without a loop over tours: the permutations of ``k`` items are made from those of
-    ``k-1`` items by inserting item ``k-1`` at each of the ``k`` positions (one block copy per
-    position). Returns an ``int8`` array of shape ``((n_nodes-1)!, n_nodes)``.
-    """
-    if isinstance(n_nodes, bool) or not isinstance(n_nodes, (int, np.integer)):
-        raise TypeError(f"n_nodes must be an integer, got {n_nodes!r}")
-    if not 2 <= n_nodes <= MAX_ENUMERATION_NODES:
-        raise ValueError(f"n_nodes must be in [2, {MAX_ENUMERATION_NODES}], got {n_nodes}")
-    if not 0 <= first < n_nodes:
-        raise ValueError(f"first must be in [0, {n_nodes - 1}], got {first}")
-    m = n_nodes - 1
-    perms = np.zeros((1, 0), dtype=np.int8)
-    for k in range(m):
-        rows = perms.shape[0]
-        out = np.empty((rows * (k + 1), k + 1), dtype=np.int8)
-        for pos in range(k + 1):
-            block = out[pos * rows : (pos + 1) * rows]
-            block[:, :pos] = perms[:, :pos]
-            block[:, pos] = k
-            block[:, pos + 1 :] = perms[:, pos:]
-        perms = out
-    rest = np.array([i for i in range(n_nodes) if i != first], dtype=np.int8)
-    tours = np.empty((perms.shape[0], n_nodes), dtype=np.int8)
-    tours[:, 0] = first
-    tours[:, 1:] = rest[perms]
-    return tours
-
-
-def tour_lengths(tours: np.ndarray, dist: np.ndarray, chunk_size: int = 65536) -> np.ndarray:
-    """Closed-tour lengths ``sum_i ||w_{p_i} - w_{p_{i+1}}|| + ||w_{p_last} - w_{p_0}||``.
-
-    ``tours`` is ``(n, |W|)`` (any integer dtype, or floats holding integers); rows are processed
-    ``chunk_size`` at a time. Each row's edges are added in the same order whatever the chunking,
-    so a tour's length is bit-identical whether it is evaluated alone or in the enumeration.
-    """
-    tours = np.asarray(tours)
-    if tours.ndim != 2 or tours.shape[1] != dist.shape[0]:
-        raise ValueError(
-            f"tours must have shape (n, {dist.shape[0]}), got shape {tours.shape}"
-        )
-    n, m = tours.shape
-    out = np.empty(n)
-    for start in range(0, n, chunk_size):
-        block = tours[start : start + chunk_size].astype(np.intp, copy=False)
-        total = dist[block[:, m - 1], block[:, 0]].copy()
-        for i in range(m - 1):
-            total += dist[block[:, i], block[:, i + 1]]
-        out[start : start + chunk_size] = total
-    return out
-
-
-class TourLength:
-    """Vectorised TSP cost ``J(p)`` (closed tour length) over a fixed node set."""
-
-    def __init__(self, nodes: np.ndarray, chunk_size: int = 65536) -> None:
-        self.nodes = np.asarray(nodes, dtype=float)
-        self.dist = distance_matrix(self.nodes)
-        self.chunk_size = int(chunk_size)
-
-    def __call__(self, tours: np.ndarray) -> np.ndarray:
-        return tour_lengths(tours, self.dist, self.chunk_size)
-
-
-@dataclass(frozen=True, eq=False)
-class TourEnumeration:
-    """Every tour with node 0 first and its length (the finite decision space, enumerated)."""
-
-    tours: np.ndarray
-    lengths: np.ndarray
-
-    @property
-    def optimum_index(self) -> int:
-        return int(np.argmin(self.lengths))
-
-    @property
-    def optimum_length(self) -> float:
-        """``J*``, the exact optimum."""
-        return float(self.lengths[self.optimum_index])
-
-    @property
-    def optimum_tour(self) -> np.ndarray:
-        return self.tours[self.optimum_index]
-
-
-def enumerate_tours(cost: TourLength) -> TourEnumeration:
-    """Enumerate all ``(|W|-1)!`` tours starting at node 0 and their lengths (exact ``J*``)."""
-    tours = all_tours(cost.dist.shape[0], first=0)
-    return TourEnumeration(tours=tours, lengths=cost(tours))
-
-
-def random_nodes(seed: int, n_nodes: int = 10) -> np.ndarray:
-    """The instance for ``seed``: ``n_nodes`` points uniform in the unit square."""
-    g = np.random.default_rng(np.random.SeedSequence([int(seed), 0x75B]))
-    return g.random((n_nodes, 2))
-
-
 # --------------------------------------------------------------------------- the experiment
 
 
 def _instance(seed: int, config: TSPConfig) -> dict[str, Any]:
     """Percentile tour, exact optimum, ``D`` and exact ``p`` for the instance ``seed``."""
-    g_percentile, g_bounds, g_coverage, g_subsets = _report.spawn_generators(seed, 4)
+    g_percentile, g_bounds, g_coverage, g_subsets = report.spawn_generators(seed, 4)
     nodes = random_nodes(seed, config.n_nodes)
     cost = TourLength(nodes, config.chunk_size)
     space = Permutations(config.n_nodes, fixed_first=0)
@@ -297,7 +179,7 @@ def _figure(
     running: np.ndarray,
     p: float,
 ) -> pathlib.Path:
-    fig, axes = _report.new_figure((10.0, 11.0), 3, 1)
+    fig, axes = report.new_figure((10.0, 11.0), 3, 1)
     top = 1.3 * max(float(np.max(panel["bounds"])) for panel in panels)
     for ax, panel in zip(axes[:2, 0], panels, strict=True):
         b = np.asarray(panel["bounds"])
@@ -342,7 +224,44 @@ def _figure(
     fig.suptitle("TSP with 10 nodes: Theorem 2 bounds on the percentile tour's optimality gap\n"
                  "(cf. paper Fig. tsp_examples; I_1, the percentile tour and D fixed, "
                  "verification samples redrawn per trial)")
-    return _report.save_figure(fig, out_dir / "tsp.png")
+    return report.save_figure(fig, out_dir / "tsp.png")
+
+
+def _panel(inst: dict[str, Any], confidence: float, config: TSPConfig,
+           g: np.random.Generator) -> dict[str, Any]:
+    """One scatter panel: ``n_bound_trials`` bounds at ``confidence`` (``epsilon = p``)."""
+    n_v = inst["n_v"][confidence]
+    gap = inst["gap"]
+    b = _bounds(inst, n_v, config.n_bound_trials, g)
+    return {
+        "confidence": confidence,
+        "n_v": n_v,
+        "theorem_confidence": theorem_confidence(n_v, inst["p"]),
+        "n_trials": config.n_bound_trials,
+        "bounds": b,
+        "n_at_or_above_gap": int(np.sum(b >= gap)),
+        "fraction_at_or_above_gap": float(np.mean(b >= gap)),
+        "median_bound_over_gap": float(np.median(b) / gap) if gap > 0 else None,
+    }
+
+
+def _coverage(inst: dict[str, Any], config: TSPConfig, g: np.random.Generator) -> dict[str, Any]:
+    """The running-fraction experiment: ``n_coverage_trials`` bounds at the coverage level."""
+    c_cov = config.coverage_confidence
+    n_v_cov = inst["n_v"][c_cov]
+    hits = _bounds(inst, n_v_cov, config.n_coverage_trials, g) >= inst["gap"]
+    k = int(hits.sum())
+    return {
+        "confidence": c_cov,
+        "n_v": n_v_cov,
+        "n_trials": config.n_coverage_trials,
+        "successes": k,
+        "fraction": k / hits.size,
+        "clopper_pearson_95": clopper_pearson(k, hits.size, 0.95),
+        "theorem_lower_bound": theorem_confidence(n_v_cov, inst["p"]),
+        "exact_success_probability": theorem_confidence(n_v_cov, inst["p_ge"]),
+        "running_fraction": np.cumsum(hits) / np.arange(1, hits.size + 1),
+    }
 
 
 def run(
@@ -352,79 +271,53 @@ def run(
 
     Returns the JSON-able numbers (see ``tsp.json``).
     """
-    timer = _report.Timer()
-    out_dir = pathlib.Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    job = report.Job.start(out_dir, TARGET, quick=quick, seed=seed)
     config = TSPConfig.quick() if quick else TSPConfig()
-
-    stages = _report.Stages(
-        "tsp", ["enumerate + percentile", "bound trials", "coverage", "subset/seed sweep"],
-        progress,
-    )
-    stages.start("enumerate + percentile")
+    bar = reporting.progress(desc="tsp", total=len(STAGES), enabled=progress)
+    bar.set_postfix_str(STAGES[0])
     inst = _instance(seed, config)
-    p, gap, res, enum = inst["p"], inst["gap"], inst["result"], inst["enum"]
-    if p <= 0:
+    if inst["p"] <= 0:
         raise ValueError(
             f"fairness (Assumption fairness) fails for seed={seed}: no tour has a variance above "
             f"the gap with subset_rule={config.subset_rule!r}, subset={config.subset}"
         )
     g_bounds, g_coverage, _ = inst["rngs"]
-    j_star = enum.optimum_length
-
-    stages.start("bound trials")
-    panels = []
-    for c in config.confidences:
-        n_v = inst["n_v"][c]
-        b = _bounds(inst, n_v, config.n_bound_trials, g_bounds)
-        panels.append(
-            {
-                "confidence": c,
-                "n_v": n_v,
-                "theorem_confidence": theorem_confidence(n_v, p),
-                "n_trials": config.n_bound_trials,
-                "bounds": b,
-                "n_at_or_above_gap": int(np.sum(b >= gap)),
-                "fraction_at_or_above_gap": float(np.mean(b >= gap)),
-                "median_bound_over_gap": float(np.median(b) / gap) if gap > 0 else None,
-            }
-        )
-
-    stages.start("coverage")
-    c_cov = config.coverage_confidence
-    n_v_cov = inst["n_v"][c_cov]
-    b_cov = _bounds(inst, n_v_cov, config.n_coverage_trials, g_coverage)
-    hits = b_cov >= gap
-    running = np.cumsum(hits) / np.arange(1, hits.size + 1)
-    k = int(hits.sum())
-    coverage = {
-        "confidence": c_cov,
-        "n_v": n_v_cov,
-        "n_trials": config.n_coverage_trials,
-        "successes": k,
-        "fraction": k / hits.size,
-        "clopper_pearson_95": _report.clopper_pearson(k, hits.size, 0.95),
-        "theorem_lower_bound": theorem_confidence(n_v_cov, p),
-        "exact_success_probability": theorem_confidence(n_v_cov, inst["p_ge"]),
-        "running_fraction": running,
-    }
-
-    stages.start("subset/seed sweep")
+    bar.update()
+    bar.set_postfix_str(STAGES[1])
+    panels = [_panel(inst, c, config, g_bounds) for c in config.confidences]
+    bar.update()
+    bar.set_postfix_str(STAGES[2])
+    coverage = _coverage(inst, config, g_coverage)
+    bar.update()
+    bar.set_postfix_str(STAGES[3])
     sweep_rows = _p_by_subset(inst, config)
     seeds = [_seed_summary(inst, config)]
-    for s in _report.progress_bar(
+    for s in reporting.progress(
         range(seed + 1, seed + 1 + config.n_extra_seeds), desc="tsp seeds", enabled=progress,
         total=config.n_extra_seeds,
     ):
         seeds.append(_seed_summary(_instance(s, config), config))
-    stages.close()
+    bar.update()
+    bar.close()
+    fig_path = _figure(job.out_dir, inst["gap"], panels, coverage, coverage["running_fraction"],
+                       inst["p"])
+    data = _data(inst, config, panels, coverage, sweep_rows, seeds)
+    data["figures"] = [fig_path.name]
+    data["paper"] = PAPER_VALUES
+    return job.finish(markdown=_markdown(data), data=data)
 
-    fig_path = _figure(out_dir, gap, panels, coverage, running, p)
-    n_eval = config.n_percentile + n_v_cov
-    data: dict[str, Any] = {
+
+def _data(inst: dict[str, Any], config: TSPConfig, panels: list[dict[str, Any]],
+          coverage: dict[str, Any], sweep_rows: list[dict[str, Any]],
+          seeds: list[dict[str, Any]]) -> dict[str, Any]:
+    """The numbers of ``tsp.json`` (without the figure list and the paper's values)."""
+    res, enum, gap = inst["result"], inst["enum"], inst["gap"]
+    j_star = enum.optimum_length
+    n_eval = config.n_percentile + coverage["n_v"]
+    return {
         "config": asdict(config),
         "instance": {
-            "seed": seed,
+            "seed": inst["seed"],
             "n_nodes": config.n_nodes,
             "nodes": inst["nodes"],
             "space": f"Permutations({config.n_nodes}, fixed_first=0)",
@@ -447,7 +340,7 @@ def run(
             "size": int(inst["subset"].size),
             "max_cost_in_subset": float(inst["subset"].max()),
         },
-        "p": p,
+        "p": inst["p"],
         "p_at_least": inst["p_ge"],
         "n_tours_variance_equal_gap": inst["n_ties"],
         "n_v": {str(c): inst["n_v"][c] for c in config.confidences},
@@ -460,13 +353,7 @@ def run(
         },
         "p_by_subset": sweep_rows,
         "seeds": seeds,
-        "figures": [fig_path.name],
-        "paper": PAPER_VALUES,
     }
-    md = _markdown(data)
-    return _report.write_outputs(
-        out_dir, TARGET, markdown=md, data=data, quick=quick, seed=seed, elapsed=timer.elapsed
-    )
 
 
 def _seed_summary(inst: dict[str, Any], config: TSPConfig) -> dict[str, Any]:
@@ -488,14 +375,12 @@ def _closest_subset(rows: list[dict[str, Any]], target: float) -> dict[str, Any]
     return min(rows, key=lambda r: abs(math.log(max(r["p"], 1e-12) / target)))
 
 
-def _markdown(d: dict[str, Any]) -> str:
+def _main_table(d: dict[str, Any]) -> str:
+    """Paper versus ours, quantity by quantity."""
     pv = PAPER_VALUES
-    cfg = d["config"]
-    perc, cov = d["percentile"], d["coverage"]
+    perc, cov, sub, ev = d["percentile"], d["coverage"], d["subset"], d["evaluated"]
     p07, p999 = d["bound_trials"]
-    sub = d["subset"]
     lo, hi = cov["clopper_pearson_95"]
-    ev = d["evaluated"]
     rows = [
         ("nodes", "10 (coordinates not published)",
          f"10 uniform in the unit square, seed {d['instance']['seed']}"),
@@ -524,42 +409,63 @@ def _markdown(d: dict[str, Any]) -> str:
         ("fraction of the 10! orderings evaluated", "< 0.14 %",
          f"{100 * ev['fraction_of_orderings']:.3f} %"),
     ]
-    main = _report.markdown_table(["quantity", "paper", "ours"], rows)
+    return reporting.markdown_table(["quantity", "paper", "ours"], rows)
 
+
+def _sweep_table(d: dict[str, Any]) -> str:
+    """``p`` and the ``N_v`` it needs, by subset fraction and rule."""
+    fmt = reporting.fmt
     sweep_rows = []
     by_frac: dict[float, dict[str, dict[str, Any]]] = {}
     for r in d["p_by_subset"]:
         by_frac.setdefault(r["fraction"], {})[r["rule"]] = r
     for frac, rr in by_frac.items():
         rnd = rr["random"]
-        rnd_s = _report.fmt(rnd["p"]) if rnd["draws"] == 1 else (
-            f"{_report.fmt(rnd['p'])} [{_report.fmt(rnd['p_min'])}, {_report.fmt(rnd['p_max'])}]"
+        rnd_s = fmt(rnd["p"]) if rnd["draws"] == 1 else (
+            f"{fmt(rnd['p'])} [{fmt(rnd['p_min'])}, {fmt(rnd['p_max'])}]"
         )
         n_best = samples_needed(rr["best"]["p"], 0.999) if rr["best"]["p"] > 0 else "—"
         n_rnd = samples_needed(rnd["p"], 0.999) if rnd["p"] > 0 else "—"
         sweep_rows.append((frac, rr["best"]["size"], rr["best"]["p"], n_best, rnd_s, n_rnd))
-    sweep = _report.markdown_table(
+    return reporting.markdown_table(
         ["chi", "|D|", "p, best", "N_v(0.999), best", "p, random (mean [min, max])",
          "N_v(0.999), random"],
         sweep_rows,
     )
+
+
+def _seeds_table(d: dict[str, Any]) -> str:
+    """The other instances' optimum, ``p`` and ``N_v``."""
     seed_rows = [
         (s["seed"], s["optimum"], s["ratio_to_optimum"], s["fraction_strictly_shorter"], s["p"],
          s["n_v"]["0.7"], s["n_v"]["0.999"])
         for s in d["seeds"]
     ]
-    seeds = _report.markdown_table(
+    return reporting.markdown_table(
         ["seed", "J* (optimum)", "ratio", "fraction shorter", "p", "N_v(0.7)", "N_v(0.999)"],
         seed_rows,
     )
-    close = _closest_subset(d["p_by_subset"], pv["p"])
+
+
+def _coverage_verdict(cov: dict[str, Any]) -> str:
+    """Where the exact success probability lies with respect to the observed interval."""
+    lo, hi = cov["clopper_pearson_95"]
     exact = cov["exact_success_probability"]
     if lo <= exact <= hi:
-        verdict = "contains the exact value: Theorem 2 holds here as predicted"
-    elif hi < exact:
-        verdict = "lies below the exact value: an unlucky run or an error (check the seed)"
-    else:
-        verdict = "lies above the exact value (an unusually lucky run)"
+        return "contains the exact value: Theorem 2 holds here as predicted"
+    if hi < exact:
+        return "lies below the exact value: an unlucky run or an error (check the seed)"
+    return "lies above the exact value (an unusually lucky run)"
+
+
+def _markdown(d: dict[str, Any]) -> str:
+    cfg = d["config"]
+    perc, cov, sub, ev = d["percentile"], d["coverage"], d["subset"], d["evaluated"]
+    p07, p999 = d["bound_trials"]
+    lo, hi = cov["clopper_pearson_95"]
+    main, sweep, seeds = _main_table(d), _sweep_table(d), _seeds_table(d)
+    close = _closest_subset(d["p_by_subset"], PAPER_VALUES["p"])
+    verdict = _coverage_verdict(cov)
     return f"""## Traveling salesman (Fig. tsp_examples, Theorem 2)
 
 Setup as in paper Section IV-A: 10 nodes, closed tours, a percentile tour from N_p =

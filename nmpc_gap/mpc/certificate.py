@@ -95,8 +95,6 @@ class CalibrationCertificate(SerializableCertificate):
         Quantiles of the gaps (for reports; per-environment gaps live in ``gaps.npz``).
     reference : dict
         Reference-optimum quality figures (refinement improvements, IPOPT failures, dense check).
-    fairness : dict or None
-        Optional estimate of Theorem 2's ``p`` where available.
     timing : dict
         Wall-clock figures; not part of the certified content (see :meth:`content`).
     """
@@ -116,30 +114,10 @@ class CalibrationCertificate(SerializableCertificate):
     failed: list[Any] = field(default_factory=list)
     gap_summary: dict[str, Any] = field(default_factory=dict)
     reference: dict[str, Any] = field(default_factory=dict)
-    fairness: dict[str, Any] | None = None
     timing: dict[str, Any] = field(default_factory=dict)
 
     KIND: ClassVar[str] = "nmpc_gap.CalibrationCertificate"
     SCHEMA_VERSION: ClassVar[int] = 1
-    _SCHEMA: ClassVar[dict[str, str]] = {
-        "bound": "float",
-        "epsilon": "float",
-        "confidence": "float",
-        "n_environments": "int",
-        "n_samples": "int",
-        "config_hash": "str",
-        "config": "dict",
-        "rank": "int",
-        "states": "str",
-        "seed": "int",
-        "package_version": "str",
-        "failures": "int",
-        "failed": "list",
-        "gap_summary": "dict",
-        "reference": "dict",
-        "fairness": "dict?",
-        "timing": "dict",
-    }
 
     @classmethod
     def validate_dict(cls, data: Any) -> None:

@@ -14,10 +14,13 @@ import numpy as np
 import pytest
 
 from nmpc_gap import samples_needed
+from nmpc_gap.certify.binomial import clopper_pearson
+from nmpc_gap.certify.records import to_jsonable
 from nmpc_gap.commands import reproduce
 from nmpc_gap.commands.main import main
-from nmpc_gap.experiments import _report
-from nmpc_gap.experiments.tsp import TourLength, all_tours, enumerate_tours, tour_lengths
+from nmpc_gap.experiments import report
+from nmpc_gap.experiments.tours import TourLength, all_tours, enumerate_tours, tour_lengths
+from nmpc_gap.reporting import markdown_table
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -191,7 +194,7 @@ def test_unknown_target_exit_code_2(tmp_path, capsys):
 
 
 def test_missing_target_module_is_a_clear_error(tmp_path, monkeypatch, capsys):
-    # a known target whose module is not installed (e.g. a plug-in not built yet)
+    # a known target whose module is not installed (e.g. an optional plug-in)
     monkeypatch.setattr(reproduce, "TARGETS", (*reproduce.TARGETS, "fake_missing"))
     assert main(["reproduce", "fake_missing", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
@@ -203,7 +206,7 @@ def test_all_runs_available_targets_and_skips_missing(tmp_path, monkeypatch, cap
 
     def fake_run(out_dir, *, quick=False, seed=0, progress=True):
         calls.append((quick, seed, progress))
-        return _report.write_outputs(out_dir, "fake_ok", markdown="## Fake section\n\nbody",
+        return report.write_outputs(out_dir, "fake_ok", markdown="## Fake section\n\nbody",
                                      data={"x": np.float64(1.5)}, quick=quick, seed=seed,
                                      elapsed=0.0)
 
@@ -214,8 +217,8 @@ def test_all_runs_available_targets_and_skips_missing(tmp_path, monkeypatch, cap
     assert main(["reproduce", "all", "--quick", "--seed", "3", "--no-progress",
                  "--out", str(tmp_path)]) == 0
     assert calls == [(True, 3, False)]
-    report = (tmp_path / "REPRODUCTION.md").read_text()
-    assert "## Fake section" in report and "fake_missing" in report and "skipped" in report
+    text = (tmp_path / "REPRODUCTION.md").read_text()
+    assert "## Fake section" in text and "fake_missing" in text and "skipped" in text
     assert json.loads((tmp_path / "fake_ok.json").read_text())["x"] == 1.5
     assert "fake_missing" in capsys.readouterr().err
 
@@ -237,13 +240,13 @@ def test_heavy_imports_are_lazy():
 
 
 def test_report_helpers():
-    assert _report.clopper_pearson(10, 10)[1] == 1.0
-    assert _report.clopper_pearson(0, 10)[0] == 0.0
-    lo, hi = _report.clopper_pearson(1998, 2000)
+    assert clopper_pearson(10, 10)[1] == 1.0
+    assert clopper_pearson(0, 10)[0] == 0.0
+    lo, hi = clopper_pearson(1998, 2000)
     assert lo < 0.999 < hi
     with pytest.raises(ValueError, match="successes"):
-        _report.clopper_pearson(3, 2)
-    table = _report.markdown_table(["a", "b"], [("x|y", 0.123456), (1, None)])
+        clopper_pearson(3, 2)
+    table = markdown_table(["a", "b"], [("x|y", 0.123456), (1, None)])
     assert "x\\|y" in table and "0.1235" in table and "—" in table
-    assert _report.to_jsonable({"a": np.arange(2), "b": np.nan, 1: (np.int64(2),)}) == {
-        "a": [0, 1], "b": None, "1": [2]}
+    assert to_jsonable({"a": np.arange(2), "b": np.nan, "c": -np.inf, 1: (np.int64(2),)}) == {
+        "a": [0, 1], "b": None, "c": "-inf", "1": [2]}

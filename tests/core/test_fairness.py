@@ -22,7 +22,7 @@ from nmpc_gap.certify.fairness import (
     estimate_p,
     estimate_p_batch,
 )
-from nmpc_gap.certify.gap import subset_costs, variance
+from nmpc_gap.certify.subsets import subset_costs, variance
 from nmpc_gap.experiments.functions import get_benchmark
 
 

@@ -10,7 +10,7 @@ from nmpc_gap import (
     percentile_minimize,
     percentile_minimize_batch,
 )
-from nmpc_gap.certify.gap import _variance_rows, subset_costs, variance
+from nmpc_gap.certify.subsets import subset_costs, variance, variance_rows
 from nmpc_gap.experiments.functions import get_benchmark
 
 
@@ -23,7 +23,7 @@ def test_variance_matches_brute_force():
     D = np.sort(g.normal(size=(40, 9)), axis=1) * g.uniform(0.1, 100, size=(40, 1))
     V = g.normal(scale=50, size=(40, 300))
     brute = np.abs(V[:, :, None] - D[:, None, :]).min(axis=2)
-    np.testing.assert_array_equal(_variance_rows(V, D), brute)
+    np.testing.assert_array_equal(variance_rows(V, D), brute)
 
 
 @pytest.mark.parametrize("rule", ["best", "random", "all"])
@@ -136,11 +136,11 @@ def _adversarial_cases(seed=0):
 
 
 def test_shortcut_bound_equals_the_full_variance_maximum():
-    from nmpc_gap.certify.gap import _bound
+    from nmpc_gap.certify.subsets import max_variance
 
     for d, v in _adversarial_cases():
         exact = _full_max(v, d)
-        assert _bound(v, float(v.min()), float(v.max()), g_shuffle(d), float(d.min()),
+        assert max_variance(v, float(v.min()), float(v.max()), g_shuffle(d), float(d.min()),
                       float(d.max())) == exact
 
 
@@ -149,7 +149,7 @@ def g_shuffle(d):
 
 
 def test_row_bounds_equal_the_full_variance_maximum():
-    from nmpc_gap.certify.gap import _row_bounds
+    from nmpc_gap.certify.subsets import max_variance_rows
 
     cases = list(_adversarial_cases(1))
     for k in range(1, 12):  # rows of one subset size stacked, every branch in one call
@@ -159,7 +159,7 @@ def test_row_bounds_equal_the_full_variance_maximum():
         D = np.stack([g_shuffle(d) for d, _ in rows])
         V = np.stack([v for _, v in rows])
         exact = np.array([_full_max(v, d) for d, v in rows])
-        np.testing.assert_array_equal(_row_bounds(V, D), exact)
+        np.testing.assert_array_equal(max_variance_rows(V, D), exact)
 
 
 @pytest.mark.parametrize("rule", ["best", "random", "all"])

@@ -26,6 +26,17 @@ def test_box_cube_fast_path_matches_general():
     assert stats.kstest((x[:, 1] + 2) / 4, "uniform").pvalue > 1e-3
 
 
+@pytest.mark.parametrize("center", [(0.0, 0.0, 1.0), (1.55, 0.0, 0.0), (-1.5, 1.1, 2.0),
+                                    (1.6, -1.2, 0.5)])
+def test_unchecked_annulus_is_the_validated_one(center):
+    low, high = np.array([-1.6, -1.2]), np.array([1.6, 1.2])
+    fast = Annulus.unchecked(np.array(center), 0.05, 0.2, low, high)
+    ref = Annulus(center[:2], 0.05, 0.2, bounds=(low, high))
+    assert repr(fast) == repr(ref)
+    np.testing.assert_array_equal(fast.sample(500, np.random.default_rng(1)),
+                                  ref.sample(500, np.random.default_rng(1)))
+
+
 @pytest.mark.parametrize(
     ("low", "high", "message"),
     [
