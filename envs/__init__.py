@@ -11,6 +11,8 @@ idempotent (re-importing or reloading the package neither warns nor fails)::
 
     env = gym.make("nmpc_gap/UnicycleGrid-v0")
     # or, without the import: gym.make("nmpc_gap.envs:nmpc_gap/UnicycleGrid-v0")
+
+:mod:`nmpc_gap.envs.simulation` runs the percentile MPC in it (``nmpc-gap simulate``).
 """
 
 from __future__ import annotations
@@ -21,7 +23,8 @@ from typing import TYPE_CHECKING, Any
 from gymnasium.envs.registration import register, registry
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
-    from nmpc_gap.envs.rendering import ArenaRenderer, draw_arena, render_arena
+    from nmpc_gap.arena.drawing import draw_arena
+    from nmpc_gap.envs.rendering import ArenaRenderer, render_arena
     from nmpc_gap.envs.unicycle_grid import UnicycleGridEnv
 
 __all__ = [
@@ -43,17 +46,18 @@ if UNICYCLE_GRID_ID not in registry:
     )
 
 _LAZY = {
-    "UnicycleGridEnv": "unicycle_grid",
-    "draw_arena": "rendering",
-    "render_arena": "rendering",
-    "ArenaRenderer": "rendering",
+    "UnicycleGridEnv": "nmpc_gap.envs.unicycle_grid",
+    "draw_arena": "nmpc_gap.arena.drawing",
+    "render_arena": "nmpc_gap.envs.rendering",
+    "ArenaRenderer": "nmpc_gap.envs.rendering",
 }
+"""Module of each name loaded on first access."""
 
 
 def __getattr__(name: str) -> Any:
     """Load the environment class and the drawing helpers on first access."""
     if name in _LAZY:
-        module = importlib.import_module(f".{_LAZY[name]}", __name__)
+        module = importlib.import_module(_LAZY[name])
         value = getattr(module, name)
         globals()[name] = value
         return value

@@ -2,10 +2,9 @@
 
 Registered as ``nmpc_gap/UnicycleGrid-v0`` when :mod:`nmpc_gap.envs` is imported. The arena model
 (grid, scenes, barrier ``h``, shortest-path distance ``S``, unicycle dynamics and the Lyapunov
-waypoint controller) lives in the numpy-only core (:mod:`nmpc_gap.arena.scene`,
-:mod:`nmpc_gap.arena.distance_field`, :mod:`nmpc_gap.arena.unicycle`); this module adds the episode
-logic,
-the moving uncontrolled robots, rewards and rendering.
+waypoint controller) lives in :mod:`nmpc_gap.arena`; the uncontrolled robots' random walk in
+:mod:`nmpc_gap.envs.others` and the frames in :mod:`nmpc_gap.envs.rendering`. This module is the
+episode logic: spaces, reset, step, rewards, termination and ``info``.
 """
 
 from __future__ import annotations
@@ -19,25 +18,18 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from nmpc_gap.arena.distance_field import distance_field
-from nmpc_gap.arena.scene import (
-    GRID_SHAPE,
-    WORKSPACE_HIGH,
-    WORKSPACE_LOW,
-    Scene,
-    SceneDistribution,
-    barrier,
-    sample_scene,
-)
+from nmpc_gap.arena.grid import GRID_SHAPE, WORKSPACE_HIGH, WORKSPACE_LOW
+from nmpc_gap.arena.scene import Scene, SceneDistribution, barrier, nearest_distance
 from nmpc_gap.arena.unicycle import (
-    ANGULAR_GAIN,
+    COLLISION_DISTANCE,
     DT,
-    LINEAR_GAIN,
-    ROBOT_RADIUS,
+    TWO_PI,
     U_HIGH,
     U_LOW,
-    lyapunov_control,
     unicycle_step,
+    wrap_angle,
 )
+from nmpc_gap.envs.others import CellRandomWalk
 
 __all__ = [
     "UnicycleGridEnv",
@@ -45,34 +37,17 @@ __all__ = [
     "COLLISION_PENALTY",
     "COLLISION_DISTANCE",
     "OTHERS_MAX_SPEED",
-    "ARRIVAL_TOLERANCE",
-    "ALIGN_TOLERANCE",
 ]
 
-TWO_PI: Final = 2.0 * np.pi
 GOAL_BONUS: Final = 10.0
 """Default reward added on the step the controlled robot enters a goal cell."""
 COLLISION_PENALTY: Final = 10.0
 """Default reward subtracted on the step of a collision."""
-COLLISION_DISTANCE: Final = 2.0 * ROBOT_RADIUS
-"""Robots closer than two robot radii (0.11 m) have collided."""
 OTHERS_MAX_SPEED: Final = 0.1
 """Default top linear speed (m/s) of the uncontrolled robots (the controlled robot's is 0.2)."""
-ARRIVAL_TOLERANCE: Final = 0.05
-"""An uncontrolled robot within this distance (m) of its target cell centre picks a new target."""
-ALIGN_TOLERANCE: Final = 0.3
-"""An uncontrolled robot turns on the spot (v = 0) while its heading is more than this (rad) off
-the line to its target, so it drives (nearly) straight between cell centres."""
 
 OthersMotion = Literal["random_walk", "static"]
 _OTHERS_MOTIONS: Final = ("random_walk", "static")
-_NEIGHBOURS: Final = ((1, 0), (-1, 0), (0, 1), (0, -1))
-
-
-def _wrap_heading(heading: NDArray[np.float64]) -> NDArray[np.float64]:
-    """Wrap headings to ``[0, 2 pi)`` (``np.mod`` alone can return exactly ``2 pi``)."""
-    wrapped = np.mod(heading, TWO_PI)
-    return np.where(wrapped >= TWO_PI, 0.0, wrapped)
 
 
 class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
@@ -272,7 +247,26 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.goal_bonus = float(goal_bonus)
         self.collision_penalty = float(collision_penalty)
         self.dt = float(DT)
+        self._make_spaces()
 
+        # Episode state (set by reset).
+        self._scene: Scene | None = None
+        self._field: Any = None
+        self._agent = np.zeros(3)
+        self._others = np.zeros((self.n_others, 3))
+        self._others_velocity = np.zeros((self.n_others, 2))
+        self._walk = CellRandomWalk(self.grid_shape, self.n_others)
+        self._obstacles_obs = np.zeros(self.grid_shape, dtype=np.int8)
+        self._goals_obs = np.zeros(self.grid_shape, dtype=np.int8)
+        self._distance = np.inf
+        self._waypoints: tuple[NDArray[np.float64], NDArray[np.float64] | None,
+                               NDArray[np.float64] | None] | None = None
+        self._steps = 0
+        self._renderer: Any = None
+        self._window: Any = None
+
+    def _make_spaces(self) -> None:
+        """The action space (U, float32) and the observation space of the class docstring."""
         self._u_low = np.asarray(U_LOW, dtype=np.float64)
         self._u_high = np.asarray(U_HIGH, dtype=np.float64)
         self.action_space = spaces.Box(low=self._u_low.astype(np.float32),
@@ -288,26 +282,6 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             "obstacles": spaces.MultiBinary(self.grid_shape),
             "goals": spaces.MultiBinary(self.grid_shape),
         })
-
-        # Episode state (set by reset).
-        self._scene: Scene | None = None
-        self._field: Any = None
-        self._agent = np.zeros(3)
-        self._others = np.zeros((self.n_others, 3))
-        self._others_velocity = np.zeros((self.n_others, 2))
-        self._free = np.ones(self.grid_shape, dtype=bool)
-        self._cell_lows = np.zeros((*self.grid_shape, 2))  # cell corners, [row, col] -> (x, y)
-        self._cell_highs = np.zeros((*self.grid_shape, 2))
-        self._obstacles_obs = np.zeros(self.grid_shape, dtype=np.int8)
-        self._goals_obs = np.zeros(self.grid_shape, dtype=np.int8)
-        self._segment_from = np.zeros((self.n_others, 2), dtype=np.intp)
-        self._segment_to = np.zeros((self.n_others, 2), dtype=np.intp)
-        self._distance = np.inf
-        self._waypoints: tuple[NDArray[np.float64], NDArray[np.float64] | None,
-                               NDArray[np.float64] | None] | None = None
-        self._steps = 0
-        self._renderer: Any = None
-        self._window: Any = None
 
     # ------------------------------------------------------------------ public state
     @property
@@ -352,10 +326,7 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             raise ValueError(f"options has unknown keys {unknown}; the only option is 'scene'")
         scene = options.get("scene")
         if scene is None:
-            d = self.scene_distribution
-            scene = sample_scene(self.np_random, n_obstacles=d.n_obstacles, n_goals=d.n_goals,
-                                 n_others=d.n_others, grid_shape=d.grid_shape,
-                                 max_tries=d.max_tries, min_separation=d.min_separation)
+            scene = self.scene_distribution.sample(self.np_random)
         else:
             scene = self._check_scene(scene)
         self._start_episode(scene)
@@ -508,127 +479,36 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._scene = scene
         self._field = distance_field(scene)
         agent = np.asarray(scene.agent, dtype=np.float64).reshape(3).copy()
-        agent[2] = _wrap_heading(agent[2])
+        agent[2] = wrap_angle(agent[2])
         self._agent = agent
         others = np.asarray(scene.others, dtype=np.float64).reshape(-1, 3).copy()
-        others[:, 2] = _wrap_heading(others[:, 2])
+        others[:, 2] = wrap_angle(others[:, 2])
         self._others = others
         self._others_velocity = np.zeros((self.n_others, 2))
-        obstacles = np.array(scene.obstacle_mask, dtype=bool)
-        self._free = ~obstacles
-        self._obstacles_obs = obstacles.astype(np.int8)
+        self._obstacles_obs = np.array(scene.obstacle_mask, dtype=np.int8)
         self._goals_obs = np.array(scene.goal_mask, dtype=np.int8)
-        rows, cols = self.grid_shape
-        bounds = [scene.cell_bounds(r, c) for r in range(rows) for c in range(cols)]
-        self._cell_lows = np.array([b[0] for b in bounds], dtype=np.float64).reshape(rows, cols, 2)
-        self._cell_highs = np.array([b[1] for b in bounds], dtype=np.float64).reshape(rows, cols, 2)
-        cells = self._start_cells(others[:, :2])
-        self._segment_from = cells.copy()
-        self._segment_to = cells.copy()
+        self._walk.start(scene, others[:, :2])
         self._distance = self._distance_at(agent[:2])
         self._waypoints = None
         self._steps = 0
-
-    def _start_cells(self, points: NDArray[np.float64]) -> NDArray[np.intp]:
-        """(row, col) ``(n, 2)`` of a non-obstacle cell whose closed bounds contain each point.
-
-        ``Scene.cell_index`` uses half-open cells, so a robot on the edge between a free cell and
-        an obstacle cell (free, as obstacles are open) may be indexed into the obstacle cell; the
-        free cell on the other side of the edge is used instead.
-        """
-        assert self._scene is not None
-        if points.shape[0] == 0:
-            return np.zeros((0, 2), dtype=np.intp)
-        rows, cols = self._scene.cell_index(points)
-        cells = np.stack([np.asarray(rows, dtype=np.intp), np.asarray(cols, dtype=np.intp)], 1)
-        n_rows, n_cols = self.grid_shape
-        tol = 1e-9
-        for i in np.flatnonzero(~self._free[cells[:, 0], cells[:, 1]]):
-            r0, c0 = int(cells[i, 0]), int(cells[i, 1])
-            for r in (r0, r0 - 1, r0 + 1):
-                for c in (c0, c0 - 1, c0 + 1):
-                    if not (0 <= r < n_rows and 0 <= c < n_cols and self._free[r, c]):
-                        continue
-                    if np.all(points[i] >= self._cell_lows[r, c] - tol) and np.all(
-                            points[i] <= self._cell_highs[r, c] + tol):
-                        cells[i] = (r, c)
-                        break
-                else:
-                    continue
-                break
-        return cells
-
-    def _centres(self, cells: NDArray[np.intp]) -> NDArray[np.float64]:
-        """Centres ``(n, 2)`` of the cells ``(n, 2)`` given as (row, col)."""
-        r, c = cells[:, 0], cells[:, 1]
-        return 0.5 * (self._cell_lows[r, c] + self._cell_highs[r, c])
 
     def _distance_at(self, position: NDArray[np.float64]) -> float:
         assert self._field is not None
         return float(np.asarray(self._field(position.reshape(1, 2)), dtype=np.float64)[0])
 
-    def _next_cell(self, current: NDArray[np.intp], previous: NDArray[np.intp]) -> NDArray[np.intp]:
-        """A uniformly drawn free 4-neighbour of ``current``, not ``previous`` unless forced."""
-        rows, cols = self.grid_shape
-        options = []
-        for dr, dc in _NEIGHBOURS:
-            r, c = int(current[0]) + dr, int(current[1]) + dc
-            if 0 <= r < rows and 0 <= c < cols and self._free[r, c]:
-                options.append((r, c))
-        if not options:  # an isolated free cell: stay at its centre
-            return current.copy()
-        forward = [cell for cell in options if cell != (int(previous[0]), int(previous[1]))]
-        choices = forward or options
-        return np.array(choices[int(self.np_random.integers(len(choices)))], dtype=np.intp)
-
     def _move_others(self) -> None:
-        """One step of the uncontrolled robots (random walk over free cells, see class doc)."""
+        """One step of the uncontrolled robots (:class:`~nmpc_gap.envs.others.CellRandomWalk`)."""
         self._others_velocity = np.zeros((self.n_others, 2))
         if self.n_others == 0 or self.others_motion == "static":
             return
         old = self._others
-        targets = self._centres(self._segment_to)
-        arrived = np.linalg.norm(old[:, :2] - targets, axis=1) <= ARRIVAL_TOLERANCE
-        for i in np.flatnonzero(arrived):
-            following = self._next_cell(self._segment_to[i], self._segment_from[i])
-            self._segment_from[i] = self._segment_to[i]
-            self._segment_to[i] = following
-        targets = self._centres(self._segment_to)
-        parked = np.all(self._segment_from == self._segment_to, axis=1) & (
-            np.linalg.norm(old[:, :2] - targets, axis=1) <= ARRIVAL_TOLERANCE)
-
-        controls = np.array(lyapunov_control(old, targets,
-                                             linear_gain=LINEAR_GAIN * self.others_gain,
-                                             angular_gain=ANGULAR_GAIN * self.others_gain),
-                            dtype=np.float64).reshape(-1, 2)
-        controls[:, 0] = np.clip(controls[:, 0], -self.others_max_speed, self.others_max_speed)
-        offset = targets - old[:, :2]
-        bearing_error = np.arctan2(offset[:, 1], offset[:, 0]) - old[:, 2]
-        misaligned = np.abs(np.sin(bearing_error)) > np.sin(ALIGN_TOLERANCE)  # fwd or backwards
-        controls[misaligned, 0] = 0.0
-        controls[parked] = 0.0
-        moved = np.asarray(unicycle_step(old, controls, self.dt), dtype=np.float64)
-        turned = np.asarray(unicycle_step(old, controls * np.array([0.0, 1.0]), self.dt),
-                            dtype=np.float64)
-
-        # The rectangle spanned by the segment's two (equal or 4-adjacent, free) cells is convex,
-        # so staying in it keeps the robot out of obstacle cells and inside W.
-        (r0, c0), (r1, c1) = self._segment_from.T, self._segment_to.T
-        box_low = np.minimum(self._cell_lows[r0, c0], self._cell_lows[r1, c1])
-        box_high = np.maximum(self._cell_highs[r0, c0], self._cell_highs[r1, c1])
-        assert self._scene is not None
-        position = moved[:, :2]
-        safe = (np.all((position >= box_low) & (position <= box_high), axis=1)
-                & np.asarray(self._scene.in_workspace(position), dtype=bool)
-                & ~np.asarray(self._scene.in_obstacle(position), dtype=bool))
-        new = np.where(safe[:, None], moved, turned)
+        new = self._walk.step(old, self.np_random, max_speed=self.others_max_speed,
+                              gain=self.others_gain, dt=self.dt)
         self._others_velocity = (new[:, :2] - old[:, :2]) / self.dt
         self._others = new
 
     def _min_agent_distance(self) -> float:
-        if self.n_others == 0:
-            return float("inf")
-        return float(np.min(np.linalg.norm(self._others[:, :2] - self._agent[:2], axis=1)))
+        return nearest_distance(self._agent, self._others)
 
     def _collision(self) -> str | None:
         assert self._scene is not None
@@ -644,7 +524,7 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     def _pose_observation(self, poses: NDArray[np.float64]) -> NDArray[np.float32]:
         """Poses clipped to the observation box and cast to float32 without leaving it."""
         clipped = np.clip(poses, self._pose_low, self._pose_high)
-        clipped[..., 2] = _wrap_heading(clipped[..., 2])
+        clipped[..., 2] = wrap_angle(clipped[..., 2])
         out = clipped.astype(np.float32)
         # Rounding is monotone, so x, y stay inside the float32 bounds; a heading just below
         # 2 pi may round to float32(2 pi), which is the same angle as 0.

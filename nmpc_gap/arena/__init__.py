@@ -1,9 +1,12 @@
-"""The paper's robot world (Section "NMPC"): scenes and their distribution (:mod:`.scene`), the
-distance-to-goal field S(w) (:mod:`.distance_field`), the unicycle and its Lyapunov controller
-(:mod:`.unicycle`), the waypoint MPC preset (:mod:`.waypoint`, accelerated by :mod:`._numba`),
-closed-loop simulation (:mod:`.simulation`) and episode animation (:mod:`.animation`).
+"""The paper's robot world (Section "NMPC"): the workspace grid (:mod:`.grid`), scenes and their
+distribution with the barrier ``h`` (:mod:`.scene`), the distance-to-goal field S(w)
+(:mod:`.distance_field`), the unicycle, its Lyapunov controller and the one numpy rollout
+(:mod:`.unicycle`), the waypoint MPC preset (:mod:`.waypoint`, accelerated by
+:mod:`.numba_kernels`), episode records (:mod:`.episodes`), drawing (:mod:`.drawing`) and episode
+animation (:mod:`.animation`). Running the MPC in the Gymnasium environment is
+:mod:`nmpc_gap.envs.simulation`, one layer up.
 
-Gymnasium and matplotlib are imported only inside the functions that need them.
+Gymnasium is never imported here; matplotlib only inside the functions that draw.
 """
 
 from __future__ import annotations

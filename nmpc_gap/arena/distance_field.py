@@ -24,7 +24,8 @@ How it is computed (:meth:`DistanceField.from_scene`, once per scene):
    cell's nodes, all of which are free (the cell's boundary nodes included), so ``S`` is correct
    right up to obstacle edges; there are no "blocked node" artefacts beside obstacles.
 
-Nodes that are not ordinary free nodes still get finite values (so CasADi gradients exist):
+Nodes that are not ordinary free nodes still get finite values (so ``S`` is finite everywhere
+and the calibration's CasADi NLP has gradients):
 
 * **Obstacle interior nodes:** value of the nearest free node plus the distance to it, so ``S``
   keeps growing into an obstacle (a waypoint inside an obstacle is never better than the free
@@ -49,8 +50,9 @@ two routes tie), which shrinks like ``1 / k``. Building takes ~2 ms per scene af
 ~20 ms per process for the scene-independent lattice geometry; evaluation runs at ~1.3e7
 points/s for 1e6 points (~2e7 for batches of 1000).
 
-Points outside ``W`` are clipped to ``W`` before evaluation (the numpy and CasADi versions alike).
-The module does not import CasADi unless :meth:`DistanceField.casadi_function` is called.
+Points outside ``W`` are clipped to ``W`` before evaluation. :meth:`DistanceField.__call__` is the
+one numpy evaluation; the numba ``lattice_values`` of :mod:`nmpc_gap.arena.numba_kernels` and the
+CasADi form of :mod:`nmpc_gap.calibration.nlp` are copies of it, each tested equal to it.
 """
 
 from __future__ import annotations
@@ -62,7 +64,14 @@ from typing import Any
 
 import numpy as np
 
-from nmpc_gap.arena.scene import WORKSPACE_DIAGONAL, WORKSPACE_HIGH, WORKSPACE_LOW, Scene, cell_size
+from nmpc_gap.arena.grid import (
+    WORKSPACE_DIAGONAL,
+    WORKSPACE_HIGH,
+    WORKSPACE_LOW,
+    cell_size,
+    padded_masks,
+)
+from nmpc_gap.arena.scene import Scene
 from nmpc_gap.certify._validation import check_positive_int
 
 __all__ = [
@@ -161,7 +170,6 @@ class DistanceField:
         subdivisions: int,
         max_offset: int,
     ) -> DistanceField:
-        from scipy import ndimage
         from scipy.sparse import csr_matrix
         from scipy.sparse.csgraph import dijkstra
 
@@ -174,26 +182,7 @@ class DistanceField:
         nx, ny = geo.nx, geo.ny
         n_nodes = nx * ny
 
-        # classify the doubled grid (cell interiors, edges, corners); outside W counts as blocked
-        blocked_pad = np.ones((rows + 2, cols + 2), dtype=bool)
-        blocked_pad[1:-1, 1:-1] = obstacle_mask
-        goal_pad = np.zeros((rows + 2, cols + 2), dtype=bool)
-        goal_pad[1:-1, 1:-1] = goal_mask
-        rl, rh, cl, chh = geo.pad_rl, geo.pad_rh, geo.pad_cl, geo.pad_ch
-        b_ll = blocked_pad[np.ix_(rl, cl)]  # cell below-left of each doubled-grid point
-        b_lh = blocked_pad[np.ix_(rl, chh)]  # below-right
-        b_hl = blocked_pad[np.ix_(rh, cl)]  # above-left
-        b_hh = blocked_pad[np.ix_(rh, chh)]  # above-right
-        blocked_d = (b_ll & b_lh & b_hl & b_hh).ravel()
-        squeeze_a_d = (b_ll & b_hh & ~b_lh & ~b_hl).ravel()  # free above-left & below-right
-        squeeze_d = squeeze_a_d | (b_lh & b_hl & ~b_ll & ~b_hh).ravel()
-        goal_d = (
-            goal_pad[np.ix_(rl, cl)]
-            | goal_pad[np.ix_(rl, chh)]
-            | goal_pad[np.ix_(rh, cl)]
-            | goal_pad[np.ix_(rh, chh)]
-        ).ravel()
-
+        blocked_d, squeeze_a_d, squeeze_d, goal_d = _classify(geo, obstacle_mask, goal_mask)
         node_blocked = blocked_d[geo.node_q]
         squeeze = squeeze_d[geo.node_q]
         goal_node = goal_d[geo.node_q]
@@ -221,35 +210,13 @@ class DistanceField:
         if sq_nodes.size:
             from_src = ok & ~g_src & g_dst  # corner -> graph node, direction +(di, dj)
             from_dst = ok & g_src & ~g_dst  # corner -> graph node, direction -(di, dj)
-            corner = np.concatenate([src[from_src], dst[from_dst]])
-            other = np.concatenate([dst[from_src], src[from_dst]])
-            sx = np.concatenate([geo.di[from_src], -geo.di[from_dst]])
-            sy = np.concatenate([geo.dj[from_src], -geo.dj[from_dst]])
-            length = np.concatenate([geo.length[from_src], geo.length[from_dst]])
-            # which of the corner's two free cells the edge leaves into (0 or 1)
-            side = np.where(
-                squeeze_a_d[geo.node_q[corner]],
-                ~((sx <= 0) & (sy >= 0)),  # 0: above-left, 1: below-right
-                ~((sx >= 0) & (sy >= 0)),  # 0: above-right, 1: below-left
-            ).astype(np.intp)
-            pos = np.full(n_nodes, -1, dtype=np.intp)
-            pos[sq_nodes] = np.arange(sq_nodes.size)
-            side_min = np.full((sq_nodes.size, 2), np.inf)
-            np.minimum.at(side_min, (pos[corner], side), values[other] + length)
-            side_min[~np.isfinite(side_min)] = unreachable_value
-            corner_val = side_min.max(axis=1)
+            corner_val = _squeeze_values(geo, from_src, from_dst, squeeze_a_d, sq_nodes, values,
+                                         unreachable_value)
             values[sq_nodes] = corner_val
             reach[sq_nodes] = corner_val < unreachable_value
 
-        # ---- obstacle interiors: nearest non-blocked node's value + distance to it
         values = values.reshape(ny, nx)
-        blocked_grid = node_blocked.reshape(ny, nx)
-        if blocked_grid.any():
-            d, (jj, ii) = ndimage.distance_transform_edt(
-                blocked_grid, sampling=(geo.hy, geo.hx), return_indices=True
-            )
-            values[blocked_grid] = values[jj[blocked_grid], ii[blocked_grid]] + d[blocked_grid]
-
+        _fill_obstacles(values, node_blocked.reshape(ny, nx), geo)
         reach = reach.reshape(ny, nx)
         for arr in (values, reach):
             arr.setflags(write=False)
@@ -270,6 +237,7 @@ class DistanceField:
         return self.values.shape  # type: ignore[return-value]
 
     def _locate(self, points: Any) -> tuple[np.ndarray, ...]:
+        """Lattice square ``(i, j)`` and position ``(tx, ty)`` in it of ``W``-clipped points."""
         P = np.asarray(points, dtype=float)
         if P.ndim == 0 or P.shape[-1] != 2:
             raise ValueError(f"points must have shape (..., 2), got shape {P.shape}")
@@ -294,11 +262,11 @@ class DistanceField:
         j = np.minimum(v.astype(np.intp), ny - 2)
         u -= i
         v -= j
-        return i, j, u, v, sx, sy
+        return i, j, u, v
 
     def __call__(self, points: Any) -> np.ndarray:
         """``S`` at ``points`` (..., 2) -> (...,): bilinear on the lattice, ``W``-clipped."""
-        i, j, tx, ty, _, _ = self._locate(points)
+        i, j, tx, ty = self._locate(points)
         V = self.values.ravel()
         nx = self.xs.size
         f = j * nx + i
@@ -309,38 +277,6 @@ class DistanceField:
         lower = v00 + tx * (v10 - v00)
         upper = v01 + tx * (v11 - v01)
         return lower + ty * (upper - lower)
-
-    def gradient(self, points: Any) -> np.ndarray:
-        """``dS/dw`` (..., 2) of the interpolant (one-sided on lattice lines, 0 outside ``W``)."""
-        P = np.asarray(points, dtype=float)
-        i, j, tx, ty, sx, sy = self._locate(P)
-        V = self.values.ravel()
-        nx = self.xs.size
-        f = j * nx + i
-        v00, v10, v01, v11 = V[f], V[f + 1], V[f + nx], V[f + nx + 1]
-        gx = ((v10 - v00) * (1 - ty) + (v11 - v01) * ty) * sx
-        gy = ((v01 - v00) * (1 - tx) + (v11 - v10) * tx) * sy
-        inside_x = (P[..., 0] >= self.xs[0]) & (P[..., 0] <= self.xs[-1])
-        inside_y = (P[..., 1] >= self.ys[0]) & (P[..., 1] <= self.ys[-1])
-        return np.stack([np.where(inside_x, gx, 0.0), np.where(inside_y, gy, 0.0)], axis=-1)
-
-    def casadi_function(self, name: str = "S") -> Any:
-        """A ``casadi.Function`` ``name: (2, 1) point -> scalar`` with the same interpolation.
-
-        Built from ``casadi.interpolant(..., "linear", [xs, ys], values)`` on the same lattice,
-        after the same clipping to ``W``; agrees with :meth:`__call__` to rounding (~1e-12).
-        CasADi is imported here, not at module import.
-        """
-        import casadi
-
-        lut = casadi.interpolant(
-            f"{name}_lattice", "linear", [self.xs, self.ys], self.values.ravel(order="C")
-        )
-        w = casadi.MX.sym("w", 2)
-        lo = casadi.DM(WORKSPACE_LOW.reshape(2, 1))
-        hi = casadi.DM(WORKSPACE_HIGH.reshape(2, 1))
-        clipped = casadi.fmin(casadi.fmax(w, lo), hi)
-        return casadi.Function(name, [w], [lut(clipped)], ["w"], [name])
 
     def __repr__(self) -> str:
         ny, nx = self.values.shape
@@ -381,6 +317,75 @@ class _LatticeGeometry:
     csr_indptr: np.ndarray
     csr_edge: np.ndarray  # candidate edge of each CSR entry
     csr_length: np.ndarray
+
+
+def _classify(
+    geo: _LatticeGeometry, obstacle_mask: np.ndarray, goal_mask: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """Flat doubled-grid masks: blocked, squeeze corners (free above-left & below-right), all
+    squeeze corners, in a closed goal. Outside ``W`` counts as blocked."""
+    blocked_pad, goal_pad = padded_masks(obstacle_mask, goal_mask)
+    rl, rh, cl, chh = geo.pad_rl, geo.pad_rh, geo.pad_cl, geo.pad_ch
+    b_ll = blocked_pad[np.ix_(rl, cl)]  # cell below-left of each doubled-grid point
+    b_lh = blocked_pad[np.ix_(rl, chh)]  # below-right
+    b_hl = blocked_pad[np.ix_(rh, cl)]  # above-left
+    b_hh = blocked_pad[np.ix_(rh, chh)]  # above-right
+    blocked_d = (b_ll & b_lh & b_hl & b_hh).ravel()
+    squeeze_a_d = (b_ll & b_hh & ~b_lh & ~b_hl).ravel()  # free above-left & below-right
+    squeeze_d = squeeze_a_d | (b_lh & b_hl & ~b_ll & ~b_hh).ravel()
+    goal_d = (
+        goal_pad[np.ix_(rl, cl)]
+        | goal_pad[np.ix_(rl, chh)]
+        | goal_pad[np.ix_(rh, cl)]
+        | goal_pad[np.ix_(rh, chh)]
+    ).ravel()
+    return blocked_d, squeeze_a_d, squeeze_d, goal_d
+
+
+def _squeeze_values(
+    geo: _LatticeGeometry,
+    from_src: np.ndarray,
+    from_dst: np.ndarray,
+    squeeze_a_d: np.ndarray,
+    sq_nodes: np.ndarray,
+    values: np.ndarray,
+    unreachable_value: float,
+) -> np.ndarray:
+    """Value of each squeeze corner ``sq_nodes``: the larger of its two one-sided limits.
+
+    ``from_src`` / ``from_dst`` select the candidate edges that leave a corner into the graph in
+    direction ``+(di, dj)`` / ``-(di, dj)``; ``values`` holds the graph nodes' ``S``.
+    """
+    src, dst = geo.src, geo.dst
+    corner = np.concatenate([src[from_src], dst[from_dst]])
+    other = np.concatenate([dst[from_src], src[from_dst]])
+    sx = np.concatenate([geo.di[from_src], -geo.di[from_dst]])
+    sy = np.concatenate([geo.dj[from_src], -geo.dj[from_dst]])
+    length = np.concatenate([geo.length[from_src], geo.length[from_dst]])
+    # which of the corner's two free cells the edge leaves into (0 or 1)
+    side = np.where(
+        squeeze_a_d[geo.node_q[corner]],
+        ~((sx <= 0) & (sy >= 0)),  # 0: above-left, 1: below-right
+        ~((sx >= 0) & (sy >= 0)),  # 0: above-right, 1: below-left
+    ).astype(np.intp)
+    pos = np.full(geo.nx * geo.ny, -1, dtype=np.intp)
+    pos[sq_nodes] = np.arange(sq_nodes.size)
+    side_min = np.full((sq_nodes.size, 2), np.inf)
+    np.minimum.at(side_min, (pos[corner], side), values[other] + length)
+    side_min[~np.isfinite(side_min)] = unreachable_value
+    return side_min.max(axis=1)
+
+
+def _fill_obstacles(values: np.ndarray, blocked: np.ndarray, geo: _LatticeGeometry) -> None:
+    """Obstacle interior nodes of ``values`` (ny, nx), in place: the nearest non-blocked node's
+    value plus the distance to it."""
+    from scipy import ndimage
+
+    if blocked.any():
+        d, (jj, ii) = ndimage.distance_transform_edt(
+            blocked, sampling=(geo.hy, geo.hx), return_indices=True
+        )
+        values[blocked] = values[jj[blocked], ii[blocked]] + d[blocked]
 
 
 def _doubled(coord: np.ndarray, scale: int) -> np.ndarray:

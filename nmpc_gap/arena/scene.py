@@ -1,30 +1,11 @@
-"""The robot arena of the paper's NMPC example (Section IV-C): workspace, scenes, barrier.
-
-The workspace is ``W = [-1.6, 1.6] x [-1.2, 1.2]`` (metres) overlaid with a grid of
-``rows x cols = 5 x 8`` cells of ``0.4 m x 0.48 m``. Cells are addressed ``(row, col)``: row 0 is
-the bottom strip (``y`` from -1.2), col 0 the left strip (``x`` from -1.6); every per-cell array is
-indexed ``[row, col]``, i.e. ``[y, x]`` like an image with the origin at the bottom-left.
+"""Scenes of the paper's NMPC example (Section IV-C), their distribution, and the barrier ``h``.
 
 A :class:`Scene` is one environment ``d = [x_a, x_o, SO, g]`` of the paper's set ``D``: static
 obstacle cells ``SO``, goal cells ``g``, the controlled agent's start pose ``x_a`` and the
-uncontrolled agents' start poses ``x_o``. :class:`SceneDistribution` / :func:`sample_scene` draw
-uniformly from ``D`` (the paper's three rules), and :func:`barrier` is eq. (robotarium_barrier).
-
-Edge conventions (all points are ``(x, y)`` in metres):
-
-* **Obstacles are open.** A point is in an obstacle iff it lies in the interior of the union of
-  the (closed) obstacle cells and the outside of ``W``, and in ``W``: inside an obstacle cell, on
-  an edge / corner shared only by obstacle cells, or on an obstacle edge that lies on ``W``'s
-  boundary (a zero-width strip between an obstacle and the outside is no passage, as in
-  ``S``). Points on an obstacle's edge towards a free or goal cell are free, so a robot can
-  drive *along* an obstacle edge. Points within :data:`EDGE_TOLERANCE` (1e-9 m) of a cell line
-  count as on it.
-* **Goals are closed.** A point is in a goal iff it lies in a closed goal cell (up to the same
-  tolerance); the shortest-path cost ``S`` is 0 there.
-* **The workspace is closed:** ``low <= p <= high``.
-* :meth:`Scene.cell_index` uses half-open cells ``[x0, x1) x [y0, y1)`` (the top row and right
-  column also own the workspace's top and right edges) and clips points outside ``W`` to the
-  nearest cell.
+uncontrolled agents' start poses ``x_o``, on the grid of :mod:`nmpc_gap.arena.grid` (whose module
+docstring states the cell, obstacle and goal edge conventions). :class:`SceneDistribution` /
+:func:`sample_scene` draw uniformly from ``D`` (the paper's three rules), and :func:`barrier` is
+eq. (robotarium_barrier).
 """
 
 from __future__ import annotations
@@ -38,41 +19,34 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from nmpc_gap.arena import grid
+from nmpc_gap.arena.grid import (
+    GRID_SHAPE,
+    WORKSPACE_DIAGONAL,
+    WORKSPACE_HIGH,
+    WORKSPACE_LOW,
+    cell_size,
+    check_cells,
+    check_grid_shape,
+    check_points,
+)
 from nmpc_gap.arena.unicycle import wrap_angle
-from nmpc_gap.certify._validation import as_generator, check_positive_int
+from nmpc_gap.certify._validation import (
+    as_generator,
+    check_nonnegative_float,
+    check_positive_int,
+)
 from nmpc_gap.certify.records import CertificateError, SerializableCertificate
 
 __all__ = [
-    "WORKSPACE_LOW",
-    "WORKSPACE_HIGH",
-    "WORKSPACE_DIAGONAL",
-    "GRID_SHAPE",
-    "EDGE_TOLERANCE",
     "BARRIER_MARGIN",
     "BARRIER_OBSTACLE_VALUE",
     "Scene",
     "SceneDistribution",
     "sample_scene",
     "barrier",
-    "cell_size",
+    "nearest_distance",
 ]
-
-WORKSPACE_LOW = np.array([-1.6, -1.2])
-"""Lower-left corner of the workspace ``W``."""
-WORKSPACE_LOW.setflags(write=False)
-
-WORKSPACE_HIGH = np.array([1.6, 1.2])
-"""Upper-right corner of the workspace ``W``."""
-WORKSPACE_HIGH.setflags(write=False)
-
-WORKSPACE_DIAGONAL: float = float(np.hypot(*(WORKSPACE_HIGH - WORKSPACE_LOW)))
-"""Length of ``W``'s diagonal (4 m): no two points of ``W`` are farther apart."""
-
-GRID_SHAPE: tuple[int, int] = (5, 8)
-"""``(rows, cols)`` of the paper's 8 x 5 grid."""
-
-EDGE_TOLERANCE: float = 1e-9
-"""Points closer than this (metres) to a cell line are treated as lying on it."""
 
 BARRIER_MARGIN: float = 0.18
 """Safety distance between agents in eq. (robotarium_barrier), metres."""
@@ -81,64 +55,6 @@ BARRIER_OBSTACLE_VALUE: float = -5.0
 """Value of ``h`` inside a static obstacle (and outside ``W``)."""
 
 _TWO_PI = 2.0 * math.pi
-
-
-def cell_size(grid_shape: tuple[int, int] = GRID_SHAPE) -> tuple[float, float]:
-    """``(width, height)`` of one cell of a ``grid_shape`` grid over ``W`` (default 0.4, 0.48)."""
-    rows, cols = grid_shape
-    w, h = WORKSPACE_HIGH - WORKSPACE_LOW
-    return float(w / cols), float(h / rows)
-
-
-def _as_points(name: str, points: Any) -> np.ndarray:
-    arr = np.asarray(points, dtype=float)
-    if arr.ndim == 0 or arr.shape[-1] != 2:
-        raise ValueError(f"{name} must have shape (..., 2) (points (x, y)), got shape {arr.shape}")
-    return arr
-
-
-# --------------------------------------------------------------------------- validation helpers
-def _is_int(v: Any) -> bool:
-    return isinstance(v, numbers.Integral) and not isinstance(v, bool)
-
-
-def _grid_shape(value: Any) -> tuple[int, int]:
-    if not isinstance(value, Sequence | np.ndarray) or len(value) != 2:
-        raise ValueError(f"grid_shape must be a pair (rows, cols), got {value!r}")
-    if not all(_is_int(v) for v in value):
-        raise TypeError(f"grid_shape must be a pair of integers (rows, cols), got {value!r}")
-    rows, cols = int(value[0]), int(value[1])
-    if rows < 1 or cols < 1:
-        raise ValueError(f"grid_shape must have rows >= 1 and cols >= 1, got {value!r}")
-    return rows, cols
-
-
-def _cells(name: str, value: Any, shape: tuple[int, int]) -> tuple[tuple[int, int], ...]:
-    if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
-        raise TypeError(f"{name} must be a sequence of (row, col) cells, got {value!r:.80}")
-    rows, cols = shape
-    out = []
-    for k, cell in enumerate(value):
-        if (
-            isinstance(cell, str | bytes)
-            or not isinstance(cell, Sequence | np.ndarray)
-            or len(cell) != 2
-            or not all(_is_int(v) for v in cell)
-        ):
-            raise TypeError(f"{name}[{k}] must be a pair of integers (row, col), got {cell!r}")
-        r, c = int(cell[0]), int(cell[1])
-        if not (0 <= r < rows and 0 <= c < cols):
-            raise ValueError(
-                f"{name}[{k}] = ({r}, {c}) is outside the {rows} x {cols} grid "
-                f"(rows 0..{rows - 1}, cols 0..{cols - 1})"
-            )
-        out.append((r, c))
-    seen: set[tuple[int, int]] = set()
-    for cell in out:
-        if cell in seen:
-            raise ValueError(f"{name} contains the cell {cell} more than once")
-        seen.add(cell)
-    return tuple(sorted(out))
 
 
 def _pose(name: str, value: Any) -> tuple[float, float, float]:
@@ -195,18 +111,11 @@ class Scene(SerializableCertificate):
 
     KIND: ClassVar[str] = "nmpc_gap.Scene"
     SCHEMA_VERSION: ClassVar[int] = 1
-    _SCHEMA: ClassVar[dict[str, str]] = {
-        "obstacles": "list",
-        "goals": "list",
-        "agent": "list",
-        "others": "list",
-        "grid_shape": "list",
-    }
 
     def __post_init__(self) -> None:
-        shape = _grid_shape(self.grid_shape)
-        obstacles = _cells("obstacles", self.obstacles, shape)
-        goals = _cells("goals", self.goals, shape)
+        shape = check_grid_shape(self.grid_shape)
+        obstacles = check_cells("obstacles", self.obstacles, shape)
+        goals = check_cells("goals", self.goals, shape)
         both = sorted(set(obstacles) & set(goals))
         if both:
             raise ValueError(
@@ -284,15 +193,13 @@ class Scene(SerializableCertificate):
         return m
 
     @cached_property
-    def _padded_masks(self) -> tuple[np.ndarray, np.ndarray]:
-        # a one-cell border, so probe indices -1 and rows/cols need no special case; for
-        # obstacles the border is blocked (outside W), so an obstacle edge lying on W's boundary
-        # is inside the blocked set: a zero-width strip between obstacle and outside is no path
-        pad_obs = np.ones((self.rows + 2, self.cols + 2), dtype=bool)
-        pad_obs[1:-1, 1:-1] = self.obstacle_mask
-        pad_goal = np.zeros_like(pad_obs)
-        pad_goal[1:-1, 1:-1] = self.goal_mask
-        return pad_obs, pad_goal
+    def padded_masks(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(obstacles, goals)`` masks with a one-cell border (:func:`~.grid.padded_masks`).
+
+        The obstacle mask's border is blocked (outside ``W``); the numba feasibility kernel
+        probes it as :meth:`in_obstacle` does.
+        """
+        return grid.padded_masks(self.obstacle_mask, self.goal_mask)
 
     def _mask(self, cells: tuple[tuple[int, int], ...]) -> np.ndarray:
         m = np.zeros(self.grid_shape, dtype=bool)
@@ -308,24 +215,7 @@ class Scene(SerializableCertificate):
         Cells are half-open ``[x0, x1) x [y0, y1)``; the top and right edges of ``W`` belong to
         the last row / column and points outside ``W`` are clipped to the nearest cell.
         """
-        P = _as_points("points", points)
-        w, h = self.cell_size
-        col = np.clip(np.floor((P[..., 0] - WORKSPACE_LOW[0]) / w), 0, self.cols - 1)
-        row = np.clip(np.floor((P[..., 1] - WORKSPACE_LOW[1]) / h), 0, self.rows - 1)
-        return np.asarray(row, dtype=np.intp), np.asarray(col, dtype=np.intp)
-
-    def _probe_indices(self, P: np.ndarray) -> tuple[np.ndarray, ...]:
-        """Padded (row, col) indices of the cells around ``P +- EDGE_TOLERANCE`` in each axis."""
-        w, h = self.cell_size
-        ux = (P[..., 0] - WORKSPACE_LOW[0]) / w
-        uy = (P[..., 1] - WORKSPACE_LOW[1]) / h
-        tx, ty = EDGE_TOLERANCE / w, EDGE_TOLERANCE / h
-        # clip to [-1, n] (the padding) before the int cast; NaN / far-away points land outside
-        c_lo = np.clip(np.floor(ux - tx), -1, self.cols).astype(np.intp) + 1
-        c_hi = np.clip(np.floor(ux + tx), -1, self.cols).astype(np.intp) + 1
-        r_lo = np.clip(np.floor(uy - ty), -1, self.rows).astype(np.intp) + 1
-        r_hi = np.clip(np.floor(uy + ty), -1, self.rows).astype(np.intp) + 1
-        return r_lo, r_hi, c_lo, c_hi
+        return grid.cell_index(check_points("points", points), self.grid_shape)
 
     def in_obstacle(self, points: Any) -> np.ndarray:
         """Bool (...,): ``points`` inside the (open) union of obstacle cells.
@@ -335,44 +225,27 @@ class Scene(SerializableCertificate):
         two obstacle cells is. (On the border of ``W`` beside an obstacle a point is not in the
         obstacle; :mod:`nmpc_gap.arena.distance_field` closes that zero-width corridor for paths.)
         """
-        P = _as_points("points", points)
-        pad, _ = self._padded_masks
-        r_lo, r_hi, c_lo, c_hi = self._probe_indices(P)
+        P = check_points("points", points)
+        pad, _ = self.padded_masks
+        r_lo, r_hi, c_lo, c_hi = grid.probe_indices(P, self.grid_shape)
         blocked = pad[r_lo, c_lo] & pad[r_lo, c_hi] & pad[r_hi, c_lo] & pad[r_hi, c_hi]
-        return blocked & self.in_workspace(P)
+        return blocked & grid.in_workspace(P)
 
     def in_goal(self, points: Any) -> np.ndarray:
         """Bool (...,): ``points`` inside a closed goal cell (edges and corners included)."""
-        P = _as_points("points", points)
-        _, pad = self._padded_masks
-        r_lo, r_hi, c_lo, c_hi = self._probe_indices(P)
+        P = check_points("points", points)
+        _, pad = self.padded_masks
+        r_lo, r_hi, c_lo, c_hi = grid.probe_indices(P, self.grid_shape)
         return pad[r_lo, c_lo] | pad[r_lo, c_hi] | pad[r_hi, c_lo] | pad[r_hi, c_hi]
 
     def in_workspace(self, points: Any) -> np.ndarray:
         """Bool (...,): ``points`` inside the closed workspace ``W``."""
-        P = _as_points("points", points)
-        return np.all((P >= WORKSPACE_LOW) & (P <= WORKSPACE_HIGH), axis=-1)
-
-    def _check_cell(self, row: Any, col: Any) -> tuple[int, int]:
-        if not (_is_int(row) and _is_int(col)):
-            raise TypeError(f"row and col must be integers, got row={row!r}, col={col!r}")
-        if not 0 <= row < self.rows:
-            raise ValueError(f"row must be in [0, {self.rows - 1}], got {row}")
-        if not 0 <= col < self.cols:
-            raise ValueError(f"col must be in [0, {self.cols - 1}], got {col}")
-        return int(row), int(col)
+        return grid.in_workspace(check_points("points", points))
 
     def cell_bounds(self, row: int, col: int) -> tuple[np.ndarray, np.ndarray]:
         """``(low, high)`` corners (each shape (2,)) of cell ``(row, col)``."""
-        r, c = self._check_cell(row, col)
-        w, h = self.cell_size
-        low = WORKSPACE_LOW + np.array([c * w, r * h])
-        high = np.array([low[0] + w, low[1] + h])
-        if c == self.cols - 1:
-            high[0] = WORKSPACE_HIGH[0]
-        if r == self.rows - 1:
-            high[1] = WORKSPACE_HIGH[1]
-        return low, high
+        r, c = grid.check_cell(row, col, self.grid_shape)
+        return grid.cell_bounds(r, c, self.grid_shape)
 
     def cell_center(self, row: int, col: int) -> np.ndarray:
         """Centre (x, y) of cell ``(row, col)``, shape (2,)."""
@@ -393,7 +266,7 @@ class Scene(SerializableCertificate):
         if start is None:
             row, col = self.cell_index(self.agent_position)
             start = (int(row), int(col))
-        r0, c0 = self._check_cell(*start)
+        r0, c0 = grid.check_cell(*start, self.grid_shape)
         return _reachable(~self.obstacle_mask, r0, c0)
 
     def goal_reachable(self) -> bool:
@@ -445,18 +318,14 @@ class SceneDistribution:
     (metres) from the controlled agent, e.g. ``0.18`` so that the barrier ``h`` starts >= 0."""
 
     def __post_init__(self) -> None:
-        shape = _grid_shape(self.grid_shape)
+        shape = check_grid_shape(self.grid_shape)
         object.__setattr__(self, "grid_shape", shape)
         n_obs = check_positive_int("n_obstacles", self.n_obstacles, minimum=0)
         n_goals = check_positive_int("n_goals", self.n_goals, minimum=1)
         check_positive_int("n_others", self.n_others, minimum=0)
         check_positive_int("max_tries", self.max_tries, minimum=1)
-        sep = self.min_separation
-        if isinstance(sep, bool) or not isinstance(sep, numbers.Real):
-            raise TypeError(f"min_separation must be a real number, got {sep!r}")
-        if not (math.isfinite(sep) and sep >= 0):
-            raise ValueError(f"min_separation must be finite and >= 0, got {sep!r}")
-        object.__setattr__(self, "min_separation", float(sep))
+        sep = check_nonnegative_float("min_separation", self.min_separation)
+        object.__setattr__(self, "min_separation", sep)
         n_cells = shape[0] * shape[1]
         if n_obs + n_goals > n_cells - 1:
             raise ValueError(
@@ -533,14 +402,8 @@ def sample_scene(
     min_separation: float = 0.0,
 ) -> Scene:
     """One scene drawn uniformly from ``D``: ``SceneDistribution(...).sample(rng)``."""
-    return SceneDistribution(
-        n_obstacles=n_obstacles,
-        n_goals=n_goals,
-        n_others=n_others,
-        grid_shape=grid_shape,
-        max_tries=max_tries,
-        min_separation=min_separation,
-    ).sample(rng)
+    dist = SceneDistribution(n_obstacles, n_goals, n_others, grid_shape, max_tries, min_separation)
+    return dist.sample(rng)
 
 
 # ------------------------------------------------------------------------------------ barrier
@@ -574,13 +437,10 @@ def barrier(
     -------
     ndarray (...,)
     """
-    P = _as_points("positions", positions)
+    P = check_points("positions", positions)
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a Scene, got {type(scene).__name__}")
-    if isinstance(margin, bool) or not isinstance(margin, numbers.Real):
-        raise TypeError(f"margin must be a real number, got {margin!r}")
-    if not (math.isfinite(margin) and margin >= 0):
-        raise ValueError(f"margin must be finite and >= 0, got {margin!r}")
+    margin = check_nonnegative_float("margin", margin)
     others = scene.other_positions if other_positions is None else other_positions
     O = np.asarray(others, dtype=float)
     if O.ndim < 2 or O.shape[-1] != 2:
@@ -599,7 +459,18 @@ def barrier(
                 f"positions' leading shape {P.shape[:-1]}"
             ) from None
         d = P[..., None, :] - O  # (..., m, 2)
-        h = np.sqrt(np.min(np.einsum("...i,...i->...", d, d), axis=-1)) - float(margin)
+        h = np.sqrt(np.min(np.einsum("...i,...i->...", d, d), axis=-1)) - margin
         h = np.broadcast_to(h, lead)
         blocked = np.broadcast_to(blocked, lead)
     return np.where(blocked, BARRIER_OBSTACLE_VALUE, h)
+
+
+def nearest_distance(position: np.ndarray, others: np.ndarray) -> float:
+    """Distance from ``position`` (x, y, ...) to the nearest row of ``others`` (m, >= 2).
+
+    ``inf`` when ``m = 0``. Collisions between robots are ``nearest_distance < COLLISION_DISTANCE``
+    (:data:`nmpc_gap.arena.unicycle.COLLISION_DISTANCE`).
+    """
+    if others.shape[0] == 0:
+        return math.inf
+    return float(np.min(np.linalg.norm(others[:, :2] - position[:2], axis=1)))

@@ -20,18 +20,22 @@ checked on these hot paths; they propagate.
 from __future__ import annotations
 
 import math
-import numbers
 from typing import Any
 
 import numpy as np
 
-from nmpc_gap.certify._validation import check_positive_int
+from nmpc_gap.certify._validation import (
+    check_nonnegative_float,
+    check_positive_float,
+    check_positive_int,
+)
 
 __all__ = [
     "DT",
     "U_LOW",
     "U_HIGH",
     "ROBOT_RADIUS",
+    "COLLISION_DISTANCE",
     "LINEAR_GAIN",
     "ANGULAR_GAIN",
     "wrap_angle",
@@ -54,6 +58,9 @@ U_HIGH.setflags(write=False)
 
 ROBOT_RADIUS: float = 0.055
 """Radius of a Robotarium GRITSbot, metres (for rendering and clearance reasoning)."""
+
+COLLISION_DISTANCE: float = 2.0 * ROBOT_RADIUS
+"""Robots closer than two robot radii (0.11 m) have collided."""
 
 LINEAR_GAIN: float = 0.8
 """Default linear-velocity gain of :func:`lyapunov_control` (Robotarium's default)."""
@@ -88,24 +95,6 @@ def _leading(name_a: str, a: np.ndarray, name_b: str, b: np.ndarray) -> tuple[in
         ) from None
 
 
-def _check_nonnegative(name: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {value!r}")
-    v = float(value)
-    if not (math.isfinite(v) and v >= 0):
-        raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-    return v
-
-
-def _check_dt(dt: Any) -> float:
-    if isinstance(dt, bool) or not isinstance(dt, numbers.Real):
-        raise TypeError(f"dt must be a real number, got {dt!r}")
-    v = float(dt)
-    if not (math.isfinite(v) and v > 0):
-        raise ValueError(f"dt must be finite and > 0, got {dt!r}")
-    return v
-
-
 def clip_controls(controls: Any) -> np.ndarray:
     """Controls ``(..., 2)`` clipped to the input box ``U``."""
     u = _last_axis("controls", controls, 2)
@@ -131,7 +120,7 @@ def unicycle_step(states: Any, controls: Any, dt: float = DT) -> np.ndarray:
     """
     x = _last_axis("states", states, 3)
     u = _last_axis("controls", controls, 2)
-    step = _check_dt(dt)
+    step = check_positive_float("dt", dt)
     lead = _leading("states", x, "controls", u)
     out = np.empty(lead + (3,))
     th = x[..., 2]
@@ -173,8 +162,8 @@ def lyapunov_control(
     """
     x = _last_axis("states", states, 3)
     w = _last_axis("waypoints", waypoints, 2)
-    kv = _check_nonnegative("linear_gain", linear_gain)
-    kw = _check_nonnegative("angular_gain", angular_gain)
+    kv = check_nonnegative_float("linear_gain", linear_gain)
+    kw = check_nonnegative_float("angular_gain", angular_gain)
     lead = _leading("states", x, "waypoints", w)
     dx = w[..., 0] - x[..., 0]
     dy = w[..., 1] - x[..., 1]
@@ -187,38 +176,96 @@ def lyapunov_control(
 
 
 def lyapunov_rollout(
-    states: Any,
+    state: Any,
     waypoints: Any,
-    n_steps: int = 5,
+    horizon: int = 5,
     *,
     dt: float = DT,
     linear_gain: float = LINEAR_GAIN,
     angular_gain: float = ANGULAR_GAIN,
 ) -> np.ndarray:
-    """Closed-loop states ``x^1..x^n`` under ``u^{j-1} = U(x^{j-1}, w)`` (NMPC-A (a), (b), (d)).
+    """Positions ``p^1..p^H`` of the closed loop ``x^j = f(x^{j-1}, U(x^{j-1}, w))`` (NMPC-A (a),
+    (b), (d)) from one state ``x^0`` for each of ``n`` waypoints held over the horizon.
+
+    This is the package's one numpy rollout: the waypoint MPC's constraints and its calibration
+    evaluate it, and the numba kernel (:mod:`nmpc_gap.arena.numba_kernels`) repeats its
+    floating-point operations in the same order (tested equal). The controller is written
+    without ``atan2``: ``d cos(phi - theta) = dx cos(theta) + dy sin(theta)`` and
+    ``d sin(phi - theta) = dy cos(theta) - dx sin(theta)``, and each step's ``v dt`` and
+    ``omega dt`` are clipped to ``U dt``; it equals :func:`lyapunov_control` followed by
+    :func:`unicycle_step` to rounding (tested). Headings are not wrapped (only their cosines
+    and sines are used).
 
     Parameters
     ----------
-    states : array_like (..., 3)
-        ``x^0``.
-    waypoints : array_like (..., 2)
-        The waypoint ``w`` held for the whole rollout, broadcast against ``states``.
-    n_steps : int
-        Horizon (the paper uses 5).
+    state : array_like (3,)
+        ``x^0 = (p_x, p_y, theta)``.
+    waypoints : array_like (n, 2)
+        One waypoint ``w`` per rollout.
+    horizon : int
+        ``H``, the number of steps (the paper uses 5).
+    dt, linear_gain, angular_gain : float
+        ``Delta t`` and the controller's ``k_v``, ``k_w`` (see :func:`lyapunov_control`).
 
     Returns
     -------
-    ndarray (..., n_steps, 3)
-        The predicted states after each step (``x^0`` not included).
+    ndarray (H, n, 2)
+        The predicted positions after each step (``x^0`` not included).
     """
-    n = check_positive_int("n_steps", n_steps)
-    x = _last_axis("states", states, 3)
-    w = _last_axis("waypoints", waypoints, 2)
-    lead = _leading("states", x, "waypoints", w)
-    cur = np.broadcast_to(x, lead + (3,))
-    out = np.empty(lead + (n, 3))
-    for j in range(n):  # over the (short) horizon, vectorised over all rollouts
-        u = lyapunov_control(cur, w, linear_gain=linear_gain, angular_gain=angular_gain)
-        cur = unicycle_step(cur, u, dt)
-        out[..., j, :] = cur
-    return out
+    x0 = np.asarray(state, dtype=float)
+    if x0.shape != (3,):
+        raise ValueError(f"state must have shape (3,), got shape {x0.shape}")
+    W = np.asarray(waypoints, dtype=float)
+    if W.ndim != 2 or W.shape[1] != 2:
+        raise ValueError(f"waypoints must have shape (n, 2), got shape {W.shape}")
+    H = check_positive_int("horizon", horizon)
+    dt = check_positive_float("dt", dt)
+    kv = check_nonnegative_float("linear_gain", linear_gain)
+    kw = check_nonnegative_float("angular_gain", angular_gain)
+    # a few in-place numpy calls per step on (n,) rows; out[j] holds step j's x row and y row
+    wx, wy = W[:, 0], W[:, 1]
+    n = wx.shape[0]
+    vmax, wmax = float(U_HIGH[0]) * dt, float(U_HIGH[1]) * dt
+    out = np.empty((H, 2, n))
+    px, py, th = float(x0[0]), float(x0[1]), float(x0[2])
+    cos_t, sin_t = math.cos(th), math.sin(th)
+    dx = wx - px
+    dy = wy - py
+    v = dx * cos_t
+    v += dy * sin_t
+    om = dy * cos_t
+    om -= dx * sin_t
+    v *= kv * dt  # v dt and omega dt: the step's displacement and turn
+    om *= kw * dt
+    np.clip(v, -vmax, vmax, out=v)
+    np.clip(om, -wmax, wmax, out=om)
+    x, y = out[0]
+    np.multiply(v, cos_t, out=x)
+    x += px
+    np.multiply(v, sin_t, out=y)
+    y += py
+    heading = om + th
+    tmp = np.empty(n)
+    for j in range(1, H):
+        C = np.cos(heading)
+        S = np.sin(heading)
+        np.subtract(wx, x, out=dx)
+        np.subtract(wy, y, out=dy)
+        np.multiply(dx, C, out=v)
+        np.multiply(dy, S, out=tmp)
+        v += tmp
+        np.multiply(dy, C, out=om)
+        np.multiply(dx, S, out=tmp)
+        om -= tmp
+        v *= kv * dt
+        om *= kw * dt
+        np.clip(v, -vmax, vmax, out=v)
+        np.clip(om, -wmax, wmax, out=om)
+        nx_, ny_ = out[j]
+        np.multiply(v, C, out=nx_)
+        nx_ += x
+        np.multiply(v, S, out=ny_)
+        ny_ += y
+        x, y = nx_, ny_
+        heading += om
+    return out.transpose(0, 2, 1)

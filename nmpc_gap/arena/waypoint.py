@@ -30,29 +30,36 @@ from __future__ import annotations
 import functools
 import math
 import os
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
 
 from nmpc_gap._version import __version__
-from nmpc_gap.arena.distance_field import distance_field
-from nmpc_gap.arena.scene import (
-    EDGE_TOLERANCE,
-    WORKSPACE_HIGH,
-    WORKSPACE_LOW,
-    Scene,
-    SceneDistribution,
-    barrier,
+from nmpc_gap.arena.distance_field import DistanceField, distance_field
+from nmpc_gap.arena.grid import EDGE_TOLERANCE, WORKSPACE_HIGH, WORKSPACE_LOW
+from nmpc_gap.arena.scene import Scene, SceneDistribution, barrier
+from nmpc_gap.arena.unicycle import DT, U_HIGH, U_LOW, lyapunov_rollout
+from nmpc_gap.certify._validation import (
+    as_generator,
+    check_nonnegative_float,
+    check_positive_float,
+    check_positive_int,
 )
-from nmpc_gap.arena.unicycle import DT, U_HIGH, U_LOW
-from nmpc_gap.certify._validation import as_generator, check_positive_int
 from nmpc_gap.certify.percentile import percentile_minimize
 from nmpc_gap.certify.spaces import Annulus
 from nmpc_gap.mpc.certificate import CalibrationCertificate, config_hash
 from nmpc_gap.mpc.solution import MPCSolution
 
-__all__ = ["MPCConfig", "WaypointProblem", "MPCSolution", "PercentileMPC", "PREDICTIONS"]
+__all__ = [
+    "MPCConfig",
+    "WaypointProblem",
+    "MPCSolution",
+    "PercentileMPC",
+    "PREDICTIONS",
+    "numba_kernels",
+]
 
 PREDICTIONS = ("static", "constant_velocity")
 KERNELS = ("auto", "numpy", "numba")
@@ -62,10 +69,12 @@ KERNELS = ("auto", "numpy", "numba")
 class _Layout:
     """Per-layout data shared by every MPC step in the same obstacles/goals (cached)."""
 
-    field: Any
+    field: DistanceField
     goal_centres: np.ndarray
     pad: np.ndarray
     cell: tuple[float, float]
+    lattice: np.ndarray
+    """``x0, y0, x1, y1, sx, sy`` of ``field``'s lattice, for the numba ``lattice_values``."""
 
 
 @functools.lru_cache(maxsize=256)
@@ -74,7 +83,11 @@ def _layout_cached(obstacles: tuple, goals: tuple, grid_shape: tuple) -> _Layout
         obstacles=obstacles, goals=goals, agent=(0.0, 0.0, 0.0), others=(), grid_shape=grid_shape
     )
     centres = np.array([scene.cell_center(r, c) for r, c in goals]).reshape(-1, 2)
-    return _Layout(distance_field(scene), centres, scene._padded_masks[0], scene.cell_size)
+    f = distance_field(scene)
+    lattice = np.array([f.xs[0], f.ys[0], f.xs[-1], f.ys[-1],
+                        (f.xs.size - 1) / (f.xs[-1] - f.xs[0]),
+                        (f.ys.size - 1) / (f.ys[-1] - f.ys[0])])  # fmt: skip
+    return _Layout(f, centres, scene.padded_masks[0], scene.cell_size, lattice)
 
 
 def _layout(scene: Scene) -> _Layout:
@@ -82,20 +95,14 @@ def _layout(scene: Scene) -> _Layout:
 
 
 @functools.cache
-def _numba_lattice() -> Any:
-    from nmpc_gap.arena._numba import lattice_values
-
-    return lattice_values
-
-
-@functools.cache
-def _numba_kernel() -> Any:
-    """The compiled feasibility kernel, or None when numba is not installed."""
+def numba_kernels() -> tuple[Callable[..., None], Callable[..., None]] | None:
+    """``(feasible_kernel, lattice_values)`` of :mod:`nmpc_gap.arena.numba_kernels`, or None
+    when numba is not installed (compiled on first call, cached on disk by numba)."""
     try:
-        from nmpc_gap.arena._numba import feasible_kernel
+        from nmpc_gap.arena.numba_kernels import feasible_kernel, lattice_values
     except ImportError:
         return None
-    return feasible_kernel
+    return feasible_kernel, lattice_values
 
 
 @dataclass(frozen=True)
@@ -139,13 +146,9 @@ class MPCConfig:
         check_positive_int("n_samples", self.n_samples)
         check_positive_int("horizon", self.horizon)
         for name in ("dt", "r_max", "infeasible_cost"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be finite and > 0, got {v!r}")
+            check_positive_float(name, getattr(self, name))
         for name in ("r_min", "barrier_margin", "linear_gain", "angular_gain"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+            check_nonnegative_float(name, getattr(self, name))
         if self.r_min > self.r_max:
             raise ValueError(f"r_min must be <= r_max, got r_min={self.r_min}, r_max={self.r_max}")
         if self.others_prediction not in PREDICTIONS:
@@ -180,61 +183,6 @@ def _positions(name: str, value: Any) -> np.ndarray:
             f"{name} must be finite (m, 2) positions or (m, 3) poses, got shape {o.shape}"
         )
     return np.ascontiguousarray(o[:, :2])
-
-
-def _rollout_numpy(
-    wx: np.ndarray, wy: np.ndarray, state: np.ndarray, horizon: int, dt: float, kv: float, kw: float
-) -> np.ndarray:
-    """Rollout positions ``(H, 2, n)`` (x row, y row per step); see :meth:`WaypointProblem.rollout`.
-
-    The operation order is mirrored exactly by the optional compiled kernel
-    (:mod:`nmpc_gap.arena._numba`), so both give the same floating-point results.
-    """
-    n = wx.shape[0]
-    vmax, wmax = float(U_HIGH[0]) * dt, float(U_HIGH[1]) * dt
-    out = np.empty((horizon, 2, n))
-    px, py, th = float(state[0]), float(state[1]), float(state[2])
-    cos_t, sin_t = math.cos(th), math.sin(th)
-    dx = wx - px
-    dy = wy - py
-    v = dx * cos_t
-    v += dy * sin_t
-    om = dy * cos_t
-    om -= dx * sin_t
-    v *= kv * dt  # v dt and omega dt: the step's displacement and turn
-    om *= kw * dt
-    np.clip(v, -vmax, vmax, out=v)
-    np.clip(om, -wmax, wmax, out=om)
-    x, y = out[0]
-    np.multiply(v, cos_t, out=x)
-    x += px
-    np.multiply(v, sin_t, out=y)
-    y += py
-    heading = om + th
-    tmp = np.empty(n)
-    for j in range(1, horizon):
-        C = np.cos(heading)
-        S = np.sin(heading)
-        np.subtract(wx, x, out=dx)
-        np.subtract(wy, y, out=dy)
-        np.multiply(dx, C, out=v)
-        np.multiply(dy, S, out=tmp)
-        v += tmp
-        np.multiply(dy, C, out=om)
-        np.multiply(dx, S, out=tmp)
-        om -= tmp
-        v *= kv * dt
-        om *= kw * dt
-        np.clip(v, -vmax, vmax, out=v)
-        np.clip(om, -wmax, wmax, out=om)
-        nx_, ny_ = out[j]
-        np.multiply(v, C, out=nx_)
-        nx_ += x
-        np.multiply(v, S, out=ny_)
-        ny_ += y
-        x, y = nx_, ny_
-        heading += om
-    return out
 
 
 class WaypointProblem:
@@ -273,8 +221,8 @@ class WaypointProblem:
     ) -> None:
         if kernel not in KERNELS:
             raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
-        self._kernel = None if kernel == "numpy" else _numba_kernel()
-        if kernel == "numba" and self._kernel is None:
+        self._kernels = None if kernel == "numpy" else numba_kernels()
+        if kernel == "numba" and self._kernels is None:
             raise ImportError("kernel='numba' needs numba: pip install 'nmpc-gap[fast]'")
         if not isinstance(scene, Scene):
             raise TypeError(f"scene must be a Scene, got {type(scene).__name__}")
@@ -297,7 +245,7 @@ class WaypointProblem:
         if not scene.in_workspace(self.state[:2]):
             raise ValueError(f"state must lie in the workspace W, got {self.state.tolist()}")
         # the pose is in W and the radii are checked by MPCConfig: no re-validation needed
-        self.space = Annulus._trusted(self.state, c.r_min, c.r_max, WORKSPACE_LOW, WORKSPACE_HIGH)
+        self.space = Annulus.unchecked(self.state, c.r_min, c.r_max, WORKSPACE_LOW, WORKSPACE_HIGH)
         lay = _layout(scene)
         self.field = lay.field
         self._layout = lay
@@ -306,35 +254,31 @@ class WaypointProblem:
     def rollout(self, waypoints: np.ndarray) -> np.ndarray:
         """Positions ``p^1..p^H`` of the closed-loop rollout for each waypoint, ``(H, n, 2)``.
 
-        Constraints (a), (b), (d): ``x^j = f(x^{j-1}, U(x^{j-1}, w))``, ``x^0 = x_k``, with the
-        Lyapunov controller written without atan2: ``d cos(phi - theta) = dx cos(theta) +
-        dy sin(theta)`` and ``d sin(phi - theta) = dy cos(theta) - dx sin(theta)``. Equals
-        :func:`lyapunov_control` + :func:`unicycle_step` to rounding (tested), in a few in-place
-        numpy calls per step.
+        Constraints (a), (b), (d): :func:`~nmpc_gap.arena.unicycle.lyapunov_rollout` from
+        ``x^0 = x_k`` with this configuration's horizon, time step and gains.
         """
         c = self.config
-        W = np.asarray(waypoints, dtype=float)
-        return _rollout_numpy(
-            W[:, 0], W[:, 1], self.state, c.horizon, c.dt, c.linear_gain, c.angular_gain
-        ).transpose(0, 2, 1)
+        return lyapunov_rollout(self.state, waypoints, c.horizon, dt=c.dt,
+                                linear_gain=c.linear_gain, angular_gain=c.angular_gain)
 
     def feasible(self, waypoints: np.ndarray) -> np.ndarray:
         """``(n,)`` bool: ``w`` is in free space and ``h(x^j) >= 0`` for ``j = 1..H``.
 
         Constraint (c) along the rollout, plus ``w`` itself outside the static obstacles: ``S``
         is a shortest-path length and no path starts inside an obstacle, so ``S(w)`` is
-        undefined there and such a waypoint is scored as infeasible. (Scoring it with the
-        lattice's fill value instead made robots pressed against a wall chase waypoints inside
-        it and stall: 80.5 % goal rate over 200 episodes against 98.5 % with this rule.)
+        undefined there and such a waypoint is scored as infeasible. (Scored with the lattice's
+        fill value instead, a robot pressed against a wall chases waypoints inside it and
+        stalls: 80.5 % goal rate over 200 episodes against 98.5 % with this rule.)
         """
         W = np.asarray(waypoints, dtype=float)
-        if self._kernel is not None:
+        if self._kernels is not None:
             return self._feasible_compiled(W)
         P = self.rollout(W)
         h = barrier(P, self.scene, self._others_at, self.config.barrier_margin)
         return np.all(h >= 0.0, axis=0) & ~self.scene.in_obstacle(W)
 
     def _feasible_compiled(self, W: np.ndarray) -> np.ndarray:
+        assert self._kernels is not None
         c = self.config
         w, h = self._layout.cell
         params = np.array([
@@ -343,22 +287,21 @@ class WaypointProblem:
             *WORKSPACE_LOW, *WORKSPACE_HIGH, w, h, EDGE_TOLERANCE / w, EDGE_TOLERANCE / h,
         ])  # fmt: skip
         out = np.empty(W.shape[0], dtype=bool)
-        self._kernel(np.ascontiguousarray(W), params, self.others_trajectory, self._layout.pad, out)
+        feasible_kernel, _ = self._kernels
+        feasible_kernel(np.ascontiguousarray(W), params, self.others_trajectory,
+                        self._layout.pad, out)  # fmt: skip
         return out
 
     def cost(self, waypoints: np.ndarray) -> np.ndarray:
         """Augmented cost (eq. NMPC-B): ``S(w)`` if :meth:`feasible`, else ``infeasible_cost``."""
         W = np.asarray(waypoints, dtype=float)
         ok = self.feasible(W)
-        if self._kernel is None:
+        if self._kernels is None:
             return np.where(ok, self.field(W), self.config.infeasible_cost)
-        f = self.field
-        grid = np.array([f.xs[0], f.ys[0], f.xs[-1], f.ys[-1],
-                         (f.xs.size - 1) / (f.xs[-1] - f.xs[0]),
-                         (f.ys.size - 1) / (f.ys[-1] - f.ys[0])])  # fmt: skip
         out = np.empty(W.shape[0])
-        _numba_lattice()(np.ascontiguousarray(W), ok, grid, f.values,
-                         self.config.infeasible_cost, out)  # fmt: skip
+        _, lattice_values = self._kernels
+        lattice_values(np.ascontiguousarray(W), ok, self._layout.lattice, self.field.values,
+                       self.config.infeasible_cost, out)  # fmt: skip
         return out
 
     def tie_break(self, waypoints: np.ndarray) -> np.ndarray:

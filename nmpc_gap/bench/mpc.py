@@ -22,14 +22,15 @@ from typing import Any
 
 import numpy as np
 
-from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC, _numba_kernel
-from nmpc_gap.bench.timing import machine_info, markdown_table
+from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC, numba_kernels
+from nmpc_gap.bench.timing import machine_info
+from nmpc_gap.reporting import markdown_table
 
 TARGET_MS = 0.2
 
 
 def _states(n_episodes: int, seed: int, max_steps: int) -> list[tuple[Any, np.ndarray, np.ndarray]]:
-    from nmpc_gap.arena.simulation import episode_seeds, make_env, run_episode
+    from nmpc_gap.envs.simulation import episode_seeds, make_env, run_episode
 
     env = make_env()
     mpc = PercentileMPC(MPCConfig())
@@ -47,7 +48,7 @@ def run(*, quick: bool = False, n_episodes: int = 5, seed: int = 0) -> dict[str,
     from nmpc_gap.calibration.nlp import IpoptSettings, get_refiner
 
     states = _states(1 if quick else n_episodes, seed, 60 if quick else 400)
-    kernels = ["numpy"] + (["numba"] if _numba_kernel() is not None else [])
+    kernels = ["numpy"] + (["numba"] if numba_kernels() is not None else [])
     mpcs = {k: PercentileMPC(MPCConfig(), kernel=k) for k in kernels}
     for m in mpcs.values():  # compile / warm caches outside the timing
         m.solve(states[0][1], states[0][0], states[0][2], rng=0)

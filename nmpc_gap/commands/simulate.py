@@ -1,6 +1,6 @@
 """``nmpc-gap simulate``: closed-loop episodes of the percentile MPC in the robot arena.
 
-Runs :func:`nmpc_gap.arena.simulation.simulate` (episodes seeded from ``SeedSequence(--seed)``) in
+Runs :func:`nmpc_gap.envs.simulation.simulate` (episodes seeded from ``SeedSequence(--seed)``) in
 ``nmpc_gap/UnicycleGrid-v0``, prints success rate, collisions, mean steps to goal, per-step solve
 time percentiles and the fallback count, and optionally writes the summary as JSON (``--json``)
 and an animation of one episode (``--gif``). Registration imports nothing heavy: gymnasium and
@@ -77,14 +77,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from nmpc_gap.arena.simulation import (
+    from nmpc_gap.arena.waypoint import MPCConfig
+    from nmpc_gap.envs.simulation import (
         build_controller,
         episode_seeds,
         make_env,
         run_episode,
         simulate,
     )
-    from nmpc_gap.arena.waypoint import MPCConfig
 
     if args.gif is not None and args.gif_episode >= args.episodes:
         raise ValueError(f"--gif-episode must be < --episodes ({args.episodes}), got "

@@ -1,4 +1,4 @@
-"""Arena: Scene, SceneDistribution / sample_scene (the paper's set D), barrier h."""
+"""Arena: the grid, Scene, SceneDistribution / sample_scene (the paper's set D), barrier h."""
 
 from __future__ import annotations
 
@@ -13,16 +13,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from nmpc_gap.arena.scene import (
-    GRID_SHAPE,
-    WORKSPACE_DIAGONAL,
-    WORKSPACE_HIGH,
-    WORKSPACE_LOW,
-    Scene,
-    SceneDistribution,
-    barrier,
-    sample_scene,
-)
+from nmpc_gap.arena.grid import GRID_SHAPE, WORKSPACE_DIAGONAL, WORKSPACE_HIGH, WORKSPACE_LOW
+from nmpc_gap.arena.scene import Scene, SceneDistribution, barrier, nearest_distance, sample_scene
 from nmpc_gap.certify.records import CertificateError
 
 TWO_PI = 2 * np.pi
@@ -402,8 +394,9 @@ def test_barrier_errors():
 # ------------------------------------------------------------------------------ import hygiene
 def test_core_modules_do_not_import_heavy_packages():
     code = (
-        "import sys; import nmpc_gap.arena.scene, nmpc_gap.arena.distance_field, "
-        "nmpc_gap.arena.unicycle; "
+        "import sys; import nmpc_gap.arena, nmpc_gap.arena.grid, nmpc_gap.arena.scene, "
+        "nmpc_gap.arena.distance_field, nmpc_gap.arena.unicycle, nmpc_gap.arena.waypoint, "
+        "nmpc_gap.arena.episodes, nmpc_gap.arena.drawing, nmpc_gap.arena.animation; "
         "from nmpc_gap.arena.scene import sample_scene; "
         "from nmpc_gap.arena.distance_field import distance_field; "
         "distance_field(sample_scene(0))(sample_scene(0).agent_position); "
@@ -426,3 +419,11 @@ def test_obstacle_edge_on_the_workspace_boundary_is_blocked():
     assert not scene.in_obstacle(beside)[0]
     assert not scene.in_obstacle([[2.0, 1.3]])[0]  # outside W: not "in an obstacle"
     assert np.isfinite(distance_field(scene)(beside)).all()
+
+
+def test_nearest_distance():
+    agent = np.array([0.5, 0.0, 1.0])
+    assert nearest_distance(agent, np.zeros((0, 3))) == np.inf
+    others = np.array([[0.5, 0.3, 0.0], [0.0, 0.0, 2.0], [0.6, 0.0, 0.0]])
+    assert nearest_distance(agent, others) == pytest.approx(0.1)
+    assert nearest_distance(agent, others[:, :2]) == nearest_distance(agent, others)

@@ -1,4 +1,4 @@
-"""Shortest-path cost S(w) (eq. rob_NMPC): accuracy, edges, continuity, CasADi parity."""
+"""Shortest-path cost S(w) (eq. rob_NMPC): accuracy, edges, continuity."""
 
 from __future__ import annotations
 
@@ -111,10 +111,9 @@ def test_decreases_along_obstacle_edge(wall):
     x = np.linspace(-0.39, -0.01, 100)
     S = f(np.column_stack([x, np.full_like(x, 0.72)]))
     assert np.all(np.diff(S) < 0)
-    # gradient descent does not point into the wall: on its face dS/dx <= 0 is not required,
-    # but the tangential component must point up along it
-    assert np.all(f.gradient(np.column_stack([np.full(50, -0.4 - 1e-4), np.linspace(-1, 0.6, 50)]))
-                  [:, 1] < 0)
+    # just off the wall's face S keeps falling upwards along it (toward the wall's end)
+    P = np.column_stack([np.full(50, -0.4 - 1e-4), np.linspace(-1, 0.6, 50)])
+    assert np.all(f(P + [0.0, 1e-6]) < f(P))
 
 
 def test_zero_in_goals():
@@ -214,22 +213,6 @@ def test_outside_workspace_is_clipped(wall):
     _, f = wall
     np.testing.assert_array_equal(f([[2.0, 0.1], [-3.0, -5.0]]), f([[1.6, 0.1], [-1.6, -1.2]]))
     assert f([0.3, 0.2]).shape == () and f(np.zeros((2, 3, 2))).shape == (2, 3)
-
-
-def test_casadi_parity():
-    casadi = pytest.importorskip("casadi")
-    rng = np.random.default_rng(6)
-    f = distance_field(sample_scene(3))
-    F = f.casadi_function("S")
-    assert F.name() == "S" and F.size_in(0) == (2, 1) and F.size_out(0) == (1, 1)
-    P = uniform(rng, 1000, LOW - 0.1, HIGH + 0.1)
-    got = np.array(F.map(P.shape[0])(P.T)).ravel()
-    np.testing.assert_allclose(got, f(P), rtol=0, atol=1e-9)
-    assert float(F([0.1, -0.2])) == pytest.approx(float(f([0.1, -0.2])), abs=1e-12)
-    w = casadi.MX.sym("w", 2)
-    grad = casadi.Function("g", [w], [casadi.gradient(F(w), w)])
-    P = uniform(rng, 200)
-    np.testing.assert_allclose(np.array(grad.map(200)(P.T)).T, f.gradient(P), atol=1e-8)
 
 
 def test_cache_ignores_agent_poses():

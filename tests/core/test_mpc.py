@@ -7,28 +7,19 @@ import pytest
 
 from nmpc_gap import CertificateError
 from nmpc_gap.arena.scene import Scene, SceneDistribution, barrier, sample_scene
-from nmpc_gap.arena.unicycle import U_HIGH, U_LOW, lyapunov_control, unicycle_step
+from nmpc_gap.arena.unicycle import U_HIGH, U_LOW, lyapunov_control, lyapunov_rollout
 from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC, WaypointProblem
 from nmpc_gap.mpc.certificate import CalibrationCertificate, CertificateMismatchError, config_hash
 
 
-def _reference_rollout(state, W, horizon):
-    x = np.broadcast_to(state, (len(W), 3)).copy()
-    out = []
-    for _ in range(horizon):
-        x = unicycle_step(x, lyapunov_control(x, W))
-        out.append(x[:, :2])
-    return np.stack(out)
-
-
-@pytest.mark.parametrize("seed", range(5))
-def test_rollout_matches_unicycle_and_lyapunov_controller(seed):
-    scene = sample_scene(seed)
-    prob = WaypointProblem(scene, scene.agent)
-    W = prob.space.sample(500, np.random.default_rng(seed))
-    np.testing.assert_allclose(
-        prob.rollout(W), _reference_rollout(np.array(scene.agent), W, 5), rtol=0, atol=1e-12
-    )
+def test_rollout_is_the_unicycle_rollout_with_the_configured_model():
+    scene = sample_scene(0)
+    cfg = MPCConfig(horizon=7, dt=0.02, linear_gain=0.5, angular_gain=2.0)
+    prob = WaypointProblem(scene, scene.agent, config=cfg)
+    W = prob.space.sample(500, np.random.default_rng(0))
+    expected = lyapunov_rollout(scene.agent, W, 7, dt=0.02, linear_gain=0.5, angular_gain=2.0)
+    np.testing.assert_array_equal(prob.rollout(W), expected)
+    assert prob.rollout(W).shape == (7, 500, 2)
 
 
 def test_cost_is_S_where_feasible_else_100():
@@ -39,7 +30,7 @@ def test_cost_is_S_where_feasible_else_100():
     J = prob.cost(W)
     np.testing.assert_array_equal(J[~ok], 100.0)
     np.testing.assert_allclose(J[ok], prob.field(W[ok]))
-    h = barrier(_reference_rollout(np.array(scene.agent), W, 5), scene, prob.others, 0.18)
+    h = barrier(lyapunov_rollout(scene.agent, W, 5), scene, prob.others, 0.18)
     np.testing.assert_array_equal(ok, (h >= 0).all(axis=0) & ~scene.in_obstacle(W))
 
 

@@ -1,4 +1,5 @@
-"""Closed-loop simulation (nmpc_gap.arena.simulation), the GIF writer and ``nmpc-gap simulate``."""
+"""Closed-loop simulation (nmpc_gap.envs.simulation), episode records (nmpc_gap.arena.episodes),
+the GIF writer and ``nmpc-gap simulate``."""
 
 from __future__ import annotations
 
@@ -13,17 +14,11 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+from nmpc_gap.arena.episodes import SUMMARY_KEYS, EpisodeResult  # noqa: E402
 from nmpc_gap.arena.scene import Scene  # noqa: E402
-from nmpc_gap.arena.simulation import (  # noqa: E402
-    SUMMARY_KEYS,
-    EpisodeResult,
-    episode_seeds,
-    make_env,
-    run_episode,
-    simulate,
-)
 from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC  # noqa: E402
 from nmpc_gap.commands.main import main  # noqa: E402
+from nmpc_gap.envs.simulation import episode_seeds, make_env, run_episode, simulate  # noqa: E402
 from nmpc_gap.mpc.certificate import CalibrationCertificate, config_hash  # noqa: E402
 
 REQUIRED_KEYS = {"episodes", "success_rate", "obstacle_entries", "agent_collisions",
@@ -269,7 +264,7 @@ def test_cli_bad_arguments(capsys):
 
 
 def test_imports_stay_light():
-    code = ("import sys, nmpc_gap.arena.simulation, nmpc_gap.arena.animation, "
+    code = ("import sys, nmpc_gap.arena.episodes, nmpc_gap.arena.animation, "
             "nmpc_gap.commands.main; "
             "nmpc_gap.commands.main.build_parser(); "
             "bad = [m for m in ('gymnasium', 'matplotlib') if m in sys.modules]; "

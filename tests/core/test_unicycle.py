@@ -139,19 +139,37 @@ def test_controller_converges_from_many_headings():
     assert np.median(prev) < 1e-3
 
 
-def test_rollout_matches_loop():
-    rng = np.random.default_rng(4)
-    x0 = np.column_stack([rng.uniform(-1, 1, 10), rng.uniform(-1, 1, 10),
-                          rng.uniform(0, TWO_PI, 10)])
-    w = rng.uniform(-1, 1, (10, 2))
-    traj = lyapunov_rollout(x0, w, 5)
-    assert traj.shape == (10, 5, 3)
-    x = x0
+@pytest.mark.parametrize("seed", range(5))
+def test_rollout_is_the_model_under_the_controller(seed):
+    # eq. (unicycle_model) under U(x, w), step by step, to rounding (the rollout avoids atan2)
+    rng = np.random.default_rng(seed)
+    x0 = np.array([rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(0, TWO_PI)])
+    w = x0[:2] + rng.uniform(-0.3, 0.3, (500, 2))
+    gains = {"linear_gain": rng.uniform(0.2, 2.0), "angular_gain": rng.uniform(0.5, 5.0)}
+    traj = lyapunov_rollout(x0, w, 5, dt=0.05, **gains)
+    assert traj.shape == (5, 500, 2)
+    x = np.tile(x0, (500, 1))
     for j in range(5):
-        x = unicycle_step(x, lyapunov_control(x, w))
-        np.testing.assert_array_equal(traj[:, j], x)
-    # one state, many waypoints
-    assert lyapunov_rollout(x0[0], w, 3).shape == (10, 3, 3)
+        x = unicycle_step(x, lyapunov_control(x, w, **gains), dt=0.05)
+        np.testing.assert_allclose(traj[j], x[:, :2], rtol=0, atol=1e-12)
+
+
+def test_rollout_defaults_and_bad_arguments():
+    x0, w = np.array([0.1, -0.2, 1.0]), np.array([[0.2, 0.0], [0.0, 0.0]])
+    np.testing.assert_array_equal(lyapunov_rollout(x0, w),
+                                  lyapunov_rollout(x0, w, 5, dt=DT, linear_gain=0.8,
+                                                   angular_gain=3.0))
+    assert lyapunov_rollout(x0, w, 1).shape == (1, 2, 2)
+    with pytest.raises(ValueError, match="horizon"):
+        lyapunov_rollout(x0, w, 0)
+    with pytest.raises(ValueError, match="state"):
+        lyapunov_rollout(np.zeros((2, 3)), w)
+    with pytest.raises(ValueError, match="waypoints"):
+        lyapunov_rollout(x0, np.zeros(2))
+    with pytest.raises(ValueError, match="dt"):
+        lyapunov_rollout(x0, w, dt=0.0)
+    with pytest.raises(ValueError, match="linear_gain"):
+        lyapunov_rollout(x0, w, linear_gain=-1.0)
 
 
 def test_clip_controls():
@@ -172,5 +190,3 @@ def test_control_bad_shapes():
         lyapunov_control(np.zeros((4, 3)), np.zeros((4, 3)))
     with pytest.raises(ValueError, match="states"):
         lyapunov_control(np.zeros((4, 2)), np.zeros((4, 2)))
-    with pytest.raises(ValueError, match="n_steps"):
-        lyapunov_rollout(np.zeros(3), np.zeros(2), 0)

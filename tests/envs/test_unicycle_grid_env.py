@@ -14,11 +14,12 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import nmpc_gap.envs
+from nmpc_gap.arena.drawing import draw_arena
 from nmpc_gap.arena.scene import Scene
 from nmpc_gap.arena.unicycle import DT
 from nmpc_gap.envs import UNICYCLE_GRID_ID, UnicycleGridEnv
 from nmpc_gap.envs import unicycle_grid as env_module
-from nmpc_gap.envs.rendering import ArenaRenderer, draw_arena, render_arena
+from nmpc_gap.envs.rendering import ArenaRenderer, render_arena
 
 # Gymnasium's own test suite allows this one for environments with physical action units.
 ACTION_SPACE_WARNING = r".*For Box action spaces, we recommend using a symmetric and normalized"

@@ -1,13 +1,14 @@
-"""Optional compiled kernel for :meth:`nmpc_gap.arena.waypoint.WaypointProblem.feasible` (numba).
+"""Compiled (numba) copies of the waypoint MPC's hot path (optional: ``nmpc-gap[fast]``).
 
-It fuses the waypoint's own free-space test, the rollout of
-:func:`nmpc_gap.arena.waypoint._rollout_numpy`
-and the barrier test of :func:`nmpc_gap.arena.scene.barrier` (``h >= 0`` at every step) into one
-loop
-over waypoints, with the
-same floating-point operations in the same order, so it returns the same feasibility mask as
-the numpy path (checked by the test suite on many random problems). The numpy path is the
-reference and stays the default when numba is not installed (``pip install nmpc-gap[fast]``).
+:func:`feasible_kernel` fuses the waypoint's own free-space test
+(:meth:`nmpc_gap.arena.scene.Scene.in_obstacle`), the rollout of
+:func:`nmpc_gap.arena.unicycle.lyapunov_rollout` and the barrier test of
+:func:`nmpc_gap.arena.scene.barrier` (``h >= 0`` at every step) into one loop over waypoints;
+:func:`lattice_values` is :meth:`nmpc_gap.arena.distance_field.DistanceField.__call__`. Both do
+the same floating-point operations in the same order as the numpy reference, so they return the
+same feasibility masks and costs (checked by the test suite on many random problems). The numpy
+path stays the default when numba is not installed; this module imports numba at import time
+and is loaded by :func:`nmpc_gap.arena.waypoint.numba_kernels`.
 """
 
 from __future__ import annotations
@@ -76,6 +77,7 @@ def feasible_kernel(
     pad: np.ndarray,  # (rows + 2, cols + 2) bool obstacle mask with a blocked border
     out: np.ndarray,  # (n,) bool
 ) -> None:
+    """``out[i]``: waypoint ``W[i]`` is feasible (:meth:`WaypointProblem.feasible`)."""
     px0, py0, th0, h_f, dt, kv, kw, vmax, wmax, margin = params[:10]
     low_x, low_y, high_x, high_y, cell_w, cell_h, tol_x, tol_y = params[10:18]
     horizon = int(h_f)

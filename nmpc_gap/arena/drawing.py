@@ -1,0 +1,170 @@
+"""Matplotlib drawing of the robot arena: grid, cells, robots, sampled waypoints.
+
+:func:`draw_arena` draws one frame onto any matplotlib ``Axes``; the environment's renderer
+(:mod:`nmpc_gap.envs.rendering`), the episode GIF writer (:mod:`nmpc_gap.arena.animation`) and
+user figures share it and the colours below. matplotlib is imported inside the functions, so
+importing this module does not import it.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from nmpc_gap.arena.grid import WORKSPACE_LOW
+from nmpc_gap.arena.scene import Scene
+from nmpc_gap.arena.unicycle import ROBOT_RADIUS
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from matplotlib.axes import Axes
+    from matplotlib.colors import Normalize
+
+__all__ = [
+    "AGENT_COLOR",
+    "OTHER_COLOR",
+    "OBSTACLE_COLOR",
+    "GOAL_COLOR",
+    "CHOSEN_COLOR",
+    "INFEASIBLE_COLOR",
+    "COST_CMAP",
+    "draw_arena",
+]
+
+AGENT_COLOR = "#1f77b4"
+"""Fill colour of the controlled robot (blue)."""
+OTHER_COLOR = "#d62728"
+"""Fill colour of the uncontrolled robots (red)."""
+OBSTACLE_COLOR = "#3c3c3c"
+"""Fill colour of static-obstacle cells (dark grey)."""
+GOAL_COLOR = "#5cb85c"
+"""Fill colour of goal cells (green)."""
+CHOSEN_COLOR = "#ff00ff"
+"""Colour of the chosen waypoint (magenta star)."""
+INFEASIBLE_COLOR = "#9a9a9a"
+"""Colour of waypoints whose cost is at or above ``infeasible_cost`` (grey crosses)."""
+COST_CMAP = "viridis"
+"""Colour map of the feasible waypoints' costs (low = dark)."""
+
+_PAD = np.array([0.04, 0.03])  # 4:3 like the workspace, so an equal-aspect frame has no bars
+
+
+def _poses(poses: ArrayLike | None, name: str) -> NDArray[np.float64]:
+    """Return ``poses`` as a float ``(m, 3)`` array (``None`` -> ``(0, 3)``)."""
+    if poses is None:
+        return np.zeros((0, 3))
+    arr = np.asarray(poses, dtype=float)
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise ValueError(f"{name} must be poses (x, y, heading) of shape (3,) or (m, 3), got shape "
+                         f"{np.shape(poses)}")
+    return arr
+
+
+def _draw_robots(ax: Axes, poses: NDArray[np.float64], color: str, zorder: float,
+                 label: str | None) -> None:
+    from matplotlib.patches import Circle
+
+    for k, (x, y, heading) in enumerate(poses):
+        ax.add_patch(Circle((x, y), ROBOT_RADIUS, facecolor=color, edgecolor="black",
+                            linewidth=1.0, zorder=zorder, label=label if k == 0 else None))
+        tip = np.array([x, y]) + 1.6 * ROBOT_RADIUS * np.array([np.cos(heading), np.sin(heading)])
+        ax.plot([x, tip[0]], [y, tip[1]], color="black", linewidth=2.0, zorder=zorder + 0.1,
+                solid_capstyle="round")
+
+
+def draw_arena(
+    ax: Axes,
+    scene: Scene,
+    agent: ArrayLike,
+    others: ArrayLike | None,
+    waypoints: ArrayLike | None = None,
+    costs: ArrayLike | None = None,
+    chosen: ArrayLike | None = None,
+    *,
+    infeasible_cost: float | None = None,
+    norm: Normalize | None = None,
+    text: str | None = None,
+) -> Axes:
+    """Draw the arena of ``scene`` with the robots at the given poses onto ``ax``.
+
+    Draws the 5 x 8 grid over the workspace W, static-obstacle cells (dark grey), goal cells
+    (green), the controlled robot (blue disc of radius ``ROBOT_RADIUS`` with a heading tick), the
+    uncontrolled robots (red discs with heading ticks) and, when given, the sampled waypoints
+    coloured by cost (viridis, low = dark) and the chosen waypoint (magenta star). The axes are
+    limited to W plus a small margin with equal aspect; nothing else about ``ax`` (ticks, title)
+    is changed, and ``ax`` is not cleared.
+
+    Args:
+        ax: matplotlib axes to draw on.
+        scene: the :class:`~nmpc_gap.arena.scene.Scene` (its cells; its poses are not drawn).
+        agent: controlled robot pose ``(x, y, heading)``.
+        others: uncontrolled robot poses ``(m, 3)`` (``None`` for none).
+        waypoints: sampled waypoints ``(n, 2)`` (optional).
+        costs: their costs ``(n,)``; without costs the waypoints are drawn in one colour.
+        chosen: the chosen waypoint ``(2,)`` (optional).
+        infeasible_cost: waypoints with ``cost >= infeasible_cost`` (e.g. the MPC's penalty
+            cost of 100) are drawn as grey crosses and left out of the colour scale.
+        norm: the colour scale of the costs (default: their range in this frame).
+        text: a short caption drawn in the top-left corner (e.g. time and distance to goal).
+
+    Returns:
+        ``ax``.
+    """
+    from matplotlib.patches import Rectangle
+
+    rows, cols = scene.grid_shape
+    low = np.asarray(WORKSPACE_LOW, dtype=float)
+    size = np.array(scene.cell_size)
+    high = low + size * np.array([cols, rows])
+
+    for mask_name, color in (("obstacle_mask", OBSTACLE_COLOR), ("goal_mask", GOAL_COLOR)):
+        mask = np.asarray(getattr(scene, mask_name), dtype=bool)
+        for r, c in zip(*np.nonzero(mask), strict=True):
+            corner = low + size * np.array([c, r])
+            ax.add_patch(Rectangle(tuple(corner), size[0], size[1], facecolor=color,
+                                   edgecolor="none", zorder=1))
+    ax.vlines(low[0] + size[0] * np.arange(1, cols), low[1], high[1], colors="#c8c8c8",
+              linewidth=0.8, zorder=2)
+    ax.hlines(low[1] + size[1] * np.arange(1, rows), low[0], high[0], colors="#c8c8c8",
+              linewidth=0.8, zorder=2)
+    ax.add_patch(Rectangle(tuple(low), *(high - low), facecolor="none", edgecolor="black",
+                           linewidth=1.5, zorder=2.5))
+
+    if waypoints is not None:
+        points = np.asarray(waypoints, dtype=float).reshape(-1, 2)
+        if costs is None:
+            ax.scatter(points[:, 0], points[:, 1], s=6, color="#7f7f7f", zorder=3, linewidths=0)
+        else:
+            values = np.asarray(costs, dtype=float).reshape(-1)
+            if values.shape[0] != points.shape[0]:
+                raise ValueError(f"costs must have one entry per waypoint ({points.shape[0]}), "
+                                 f"got {values.shape[0]}")
+            bad = ~np.isfinite(values)
+            if infeasible_cost is not None:
+                bad |= values >= infeasible_cost
+            if np.any(bad):
+                ax.scatter(points[bad, 0], points[bad, 1], s=8, marker="x", linewidths=0.6,
+                           color=INFEASIBLE_COLOR, zorder=3)
+            if np.any(~bad):
+                ax.scatter(points[~bad, 0], points[~bad, 1], s=8, c=values[~bad],
+                           cmap=COST_CMAP, norm=norm, zorder=3.1, linewidths=0)
+
+    _draw_robots(ax, _poses(others, "others"), OTHER_COLOR, zorder=4, label="others")
+    _draw_robots(ax, _poses(agent, "agent")[:1], AGENT_COLOR, zorder=5, label="agent")
+
+    if chosen is not None:
+        point = np.asarray(chosen, dtype=float).reshape(2)
+        ax.scatter([point[0]], [point[1]], s=140, marker="*", color=CHOSEN_COLOR,
+                   edgecolors="black", linewidths=0.6, zorder=6)
+
+    if text:
+        ax.text(low[0] + 0.03, high[1] - 0.03, text, ha="left", va="top", fontsize=9, zorder=7,
+                bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none", "pad": 2})
+
+    ax.set_xlim(low[0] - _PAD[0], high[0] + _PAD[0])
+    ax.set_ylim(low[1] - _PAD[1], high[1] + _PAD[1])
+    ax.set_aspect("equal")
+    return ax
