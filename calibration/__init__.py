@@ -2,16 +2,29 @@
 
 Paper Section III-B (Theorem 3) and IV-C. The main entry points:
 
-* :func:`calibrate` — certify the per-step optimality gap over R sampled environments, one
-  :class:`~nmpc_gap.mpc.certificate.CalibrationCertificate` per N_p;
-* :func:`validate` — check a certificate on fresh environments (the paper's Fig. 4);
+* :func:`calibrate` — certify the per-step optimality gap over R sampled environments: one
+  :class:`~nmpc_gap.mpc.certificate.CalibrationCertificate`; :func:`run_calibration` — several
+  ``N_p`` on shared environments, the whole :class:`CalibrationRun` (records, gaps, ``save()``);
+* :func:`validate` — check a certificate on fresh environments (the paper's Fig. 4), one
+  :class:`ValidationResult`; :func:`validate_many` — several certificates on shared
+  environments;
 * :func:`reference_optimum` — the reference ``J*`` of one MPC problem (samples, rim grid, IPOPT
   refinement with CasADi, exact local search) and :func:`dense_check` for its quality.
 
+Parallelism is one argument, ``workers``: an int (a process pool; 1 = in-process, -1 = every
+CPU) or any :class:`concurrent.futures.Executor` (:class:`DaskExecutor` for a Dask cluster).
+The keyword options are listed once, in :class:`CalibrationOptions` and
+:class:`ExecutionOptions`.
+
+The modules, one job each: :mod:`.spec` (run spec and seeding), :mod:`.options` (the keyword
+options), :mod:`.environments` (per-environment work), :mod:`.aggregate` (figures and
+certificates), :mod:`.run` (the run object and its files), :mod:`.driver` (batches, checkpoint,
+progress; :func:`calibrate`), :mod:`.validation`, :mod:`.reference` and :mod:`.nlp` (the
+reference optimum), :mod:`.checkpoint`, :mod:`.executors`, :mod:`.plots`, :mod:`.bounds_provider`
+(the NMPC gap pool of ``nmpc-gap reproduce bounds``).
+
 CasADi, Gymnasium, Dask and matplotlib are imported only when needed; importing this package
-loads none of them. (``calibrate`` and ``validate`` are both submodules and functions; the
-functions are bound here eagerly so that ``nmpc_gap.calibration.calibrate`` is always the
-function, whichever import happens first.)
+loads none of them.
 
 Example::
 
@@ -26,22 +39,22 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
-from nmpc_gap.calibration.calibrate import (
-    CalibrationRun,
-    ClosedLoopSettings,
-    DenseCheckSettings,
-    calibrate,
-    run_calibration,
-)
 from nmpc_gap.calibration.checkpoint import Checkpoint, CheckpointError
-from nmpc_gap.calibration.validate import (
+from nmpc_gap.calibration.driver import calibrate, run_calibration
+from nmpc_gap.calibration.executors import DaskExecutor
+from nmpc_gap.calibration.options import CalibrationOptions, ExecutionOptions
+from nmpc_gap.calibration.run import CalibrationRun
+from nmpc_gap.calibration.spec import ClosedLoopSettings, DenseCheckSettings
+from nmpc_gap.calibration.validation import (
     ValidationResult,
-    clopper_pearson,
     save_validation,
     validate,
+    validate_many,
 )
+from nmpc_gap.certify.binomial import clopper_pearson
 
 if TYPE_CHECKING:  # pragma: no cover
+    from nmpc_gap.calibration.bounds_provider import bounds_data
     from nmpc_gap.calibration.nlp import IpoptSettings
     from nmpc_gap.calibration.plots import plot_calibration, plot_gap_distribution, plot_validation
     from nmpc_gap.calibration.reference import (
@@ -67,12 +80,15 @@ _LAZY = {
 
 __all__ = [
     "bounds_data",
+    "CalibrationOptions",
     "CalibrationRun",
     "Checkpoint",
     "CheckpointError",
     "ClosedLoopSettings",
+    "DaskExecutor",
     "DenseCheck",
     "DenseCheckSettings",
+    "ExecutionOptions",
     "IpoptSettings",
     "ReferenceResult",
     "ReferenceSettings",
@@ -87,6 +103,7 @@ __all__ = [
     "run_calibration",
     "save_validation",
     "validate",
+    "validate_many",
 ]
 
 

@@ -1,9 +1,10 @@
-"""NMPC gaps for ``nmpc-gap reproduce bounds`` (the hook ``nmpc_gap.calibration:bounds_data``).
+"""The NMPC gap pool of ``nmpc-gap reproduce bounds`` (:mod:`nmpc_gap.experiments.bounds`).
 
 The repeated-problem bounds (Theorem 3's maximum, its Wilks form, the mean-gap bounds) need a
-pool of i.i.d. gaps of the percentile MPC (Definition optimality_gap_RV). This draws that pool
-with the calibration machinery itself: N_p = 300 at start poses, the package's reference optimum,
-environments from a seed stream disjoint from the default calibration and validation runs.
+pool of i.i.d. gaps of the percentile MPC (Definition optimality_gap_RV). :func:`bounds_data`
+draws that pool with :func:`~nmpc_gap.calibration.run_calibration`: N_p = 300 at start poses,
+the package's reference optimum, environments from a seed stream disjoint from the default
+calibration and validation runs.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from nmpc_gap.arena.waypoint import MPCConfig
+from nmpc_gap.calibration.driver import run_calibration
 
 __all__ = ["bounds_data"]
 
@@ -25,8 +27,6 @@ QUICK_POOL_SIZE = 400
 
 def bounds_data(*, quick: bool, seed: int) -> dict[str, Any]:
     """``{"gaps", "gap_range", "label", "note"}`` for the bounds experiment's NMPC row."""
-    from nmpc_gap.calibration.calibrate import run_calibration
-
     n = QUICK_POOL_SIZE if quick else POOL_SIZE
     run = run_calibration(
         n,

@@ -1,8 +1,8 @@
-"""Where calibration batches run: in-process, a process pool, any Executor, or Dask.
+"""Where calibration batches run: in-process, a process pool, or any Executor (Dask included).
 
 The calibration submits *batches* of environment indices (tens to hundreds of environments per
 task, never one task per environment) through the :class:`concurrent.futures.Executor`
-interface, so anything that implements it works:
+interface. One argument, ``workers``, says where (the scipy convention):
 
 * ``workers=None`` or ``1``: in this process (no pickling, easiest to debug);
 * ``workers=N`` (``-1`` = every CPU this process may use): a
@@ -11,10 +11,12 @@ interface, so anything that implements it works:
   any progress-bar thread exists; elsewhere they are spawned (the guard is then required, as for
   any process pool). Workers ignore SIGINT, so Ctrl-C is handled once, by the parent, which
   cancels queued batches and terminates the workers;
-* ``executor=...``: any executor you own (a process pool, ``dask.distributed.Client(...)
-  .get_executor()``, an MPI pool ...); it is used, not shut down;
-* ``scheduler="tcp://host:8786"``: a Dask distributed cluster (``dask.distributed.Client``
-  connected to that scheduler and its ``get_executor()``), imported only when asked for.
+* ``workers=<Executor>``: any executor you own (a process pool,
+  ``dask.distributed.Client(...).get_executor()``, :class:`DaskExecutor`, an MPI pool ...); it
+  is used, not shut down.
+
+:class:`DaskExecutor` connects to a Dask distributed scheduler by address (what the CLI's
+``--scheduler ADDRESS`` uses); Dask is imported only then.
 
 Results are independent of the choice: each environment derives its randomness from
 ``(seed, index)`` alone and results are ordered by index.
@@ -33,8 +35,12 @@ from typing import Any
 
 __all__ = [
     "available_cpus",
+    "load_average",
     "resolve_workers",
+    "worker_count",
     "open_executor",
+    "describe_executor",
+    "DaskExecutor",
     "run_batches",
     "make_batches",
 ]
@@ -48,17 +54,28 @@ def available_cpus() -> int:
         return os.cpu_count() or 1
 
 
+def load_average() -> list[float] | None:
+    """The 1, 5 and 15 minute load averages (None where the system has none)."""
+    return list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+
+
 def resolve_workers(workers: int | None) -> int:
     """``None`` -> 1, ``-1`` -> every available CPU, ``N >= 1`` -> N."""
     if workers is None:
         return 1
     if isinstance(workers, bool) or not isinstance(workers, int):
-        raise TypeError(f"workers must be an integer or None, got {workers!r}")
+        raise TypeError(f"workers must be an integer, None or a concurrent.futures.Executor, "
+                        f"got {workers!r}")
     if workers == -1:
         return available_cpus()
     if workers < 1:
         raise ValueError(f"workers must be >= 1 or -1 (all CPUs), got {workers}")
     return workers
+
+
+def worker_count(workers: int | Executor | None) -> int:
+    """Processes :func:`open_executor` starts for ``workers`` (0 for a caller's executor)."""
+    return 0 if isinstance(workers, Executor) else resolve_workers(workers)
 
 
 def _worker_init() -> None:
@@ -95,41 +112,14 @@ def _terminate_pool(pool: ProcessPoolExecutor) -> None:
 
 
 @contextlib.contextmanager
-def open_executor(
-    workers: int | None = None,
-    executor: Executor | None = None,
-    scheduler: str | None = None,
-) -> Iterator[tuple[Executor | None, str]]:
-    """Yield ``(executor or None for in-process, description)``; owned pools are cleaned up.
-
-    Exactly one of ``executor`` / ``scheduler`` / ``workers > 1`` may be given.
-    """
-    given = [name for name, v in (("executor", executor), ("scheduler", scheduler))
-             if v is not None]
-    n = resolve_workers(workers) if workers is not None else None
-    if len(given) > 1 or (given and n not in (None, 1)):
-        raise ValueError("give at most one of workers, executor and scheduler, got "
-                         f"workers={workers!r}, executor={executor!r}, scheduler={scheduler!r}")
-    if executor is not None:
-        if not isinstance(executor, Executor):
-            raise TypeError(f"executor must be a concurrent.futures.Executor, got "
-                            f"{type(executor).__name__}")
-        yield executor, f"{type(executor).__name__} (caller's)"
+def open_executor(workers: int | Executor | None = None
+                  ) -> Iterator[tuple[Executor | None, str]]:
+    """Yield ``(executor or None for in-process, description)``; a pool made here is cleaned up."""
+    if isinstance(workers, Executor):
+        yield workers, describe_executor(workers)
         return
-    if scheduler is not None:
-        try:
-            from dask.distributed import Client
-        except ImportError as exc:  # pragma: no cover - dask is an optional dependency
-            raise ValueError("scheduler needs dask[distributed] (pip install "
-                             "'nmpc-gap[distributed]')") from exc
-        client = Client(scheduler)
-        try:
-            n_workers = len(client.scheduler_info().get("workers", {}))
-            yield client.get_executor(), f"dask {scheduler} ({n_workers} workers)"
-        finally:
-            client.close()
-        return
-    if n is None or n == 1:
+    n = resolve_workers(workers)
+    if n == 1:
         yield None, "serial (in-process)"
         return
     pool = _pool(n)
@@ -140,6 +130,50 @@ def open_executor(
         raise
     else:
         pool.shutdown(wait=True)
+
+
+def describe_executor(executor: Executor) -> str:
+    """How the timing records name a caller's executor."""
+    if isinstance(executor, DaskExecutor):
+        return executor.description
+    return f"{type(executor).__name__} (caller's)"
+
+
+class DaskExecutor(Executor):
+    """A Dask distributed cluster as a :class:`concurrent.futures.Executor`.
+
+    Connects ``dask.distributed.Client(address)`` and submits through its ``get_executor()``;
+    :meth:`shutdown` (or leaving a ``with`` block) closes the client. Needs
+    ``dask[distributed]`` (``pip install 'nmpc-gap[distributed]'``).
+
+    Example::
+
+        with DaskExecutor("tcp://10.0.0.5:8786") as ex:
+            run = run_calibration(459, 300, workers=ex)
+    """
+
+    def __init__(self, address: str) -> None:
+        try:
+            from dask.distributed import Client
+        except ImportError as exc:
+            raise ValueError("scheduler needs dask[distributed] (pip install "
+                             "'nmpc-gap[distributed]')") from exc
+        self.address = address
+        self.client = Client(address)
+        self._executor = self.client.get_executor()
+
+    @property
+    def description(self) -> str:
+        """``dask ADDRESS (N workers)``."""
+        n_workers = len(self.client.scheduler_info().get("workers", {}))
+        return f"dask {self.address} ({n_workers} workers)"
+
+    def submit(self, fn: Callable[..., Any], /, *args: Any, **kwargs: Any) -> Future[Any]:
+        return self._executor.submit(fn, *args, **kwargs)
+
+    def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
+        self._executor.shutdown(wait=wait)
+        self.client.close()
 
 
 def make_batches(indices: Sequence[int], batch_size: int) -> list[list[int]]:
@@ -183,8 +217,3 @@ def run_batches(
         for fut in pending:
             fut.cancel()
         raise
-
-
-def describe_python() -> str:
-    """``python X.Y.Z`` (for timing records)."""
-    return f"python {sys.version.split()[0]}"

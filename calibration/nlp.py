@@ -27,9 +27,10 @@ the lattice window of ``S``) enter as the parameter vector, so nothing is rebuil
 ``S`` is the lattice's bilinear interpolation on the window of nodes that covers the box
 (``ceil(2 r_max / h) + 2`` nodes per axis: 10 x 9 on the paper's grid), written in SX as the
 tensor product of hat functions ``sum_ij V_ij hat(u - i) hat(v - j)``, ``hat(t) = max(0,
-1 - |t|)``, which equals the interpolant of :class:`~nmpc_gap.arena.distance_field.DistanceField` to
-rounding. (An earlier version passed all ~2 700 lattice values to a parametric
-``casadi.interpolant``; with the screening this cut a solve from ~4.8 ms to ~2.7 ms.)
+1 - |t|)``, which equals the interpolant of :class:`~nmpc_gap.arena.distance_field.DistanceField`
+to rounding. Only the window's values are parameters (not all ~2 700 lattice values, as a
+parametric ``casadi.interpolant`` would take): with the screening, a solve takes about 2.7 ms
+(4.8 ms with the whole lattice).
 
 Obstacle cells enter as smooth signed distances to the cell rectangle: with
 ``q = |p - c| - b`` (centre ``c``, half-size ``b``),
@@ -40,10 +41,9 @@ rollout positions and to the waypoint itself (a waypoint inside an obstacle is i
 0.4 m x 0.48 m cells; at most :data:`OBSTACLE_SLOTS` = 6 (the nearest) are used.
 
 The smooth model is only a guide: every refined point is re-scored with the numpy augmented cost
-``J`` of :class:`nmpc_gap.arena.waypoint.WaypointProblem` (the controller's own), so a model error
-can only
-make the reference weaker (measured by the dense check in :mod:`nmpc_gap.calibration.reference`),
-never make a gap negative.
+``J`` of :class:`nmpc_gap.arena.waypoint.WaypointProblem` (the controller's own), so a model
+error can only make the reference weaker (measured by the dense check in
+:mod:`nmpc_gap.calibration.reference`), never make a gap negative.
 """
 
 from __future__ import annotations
@@ -54,9 +54,10 @@ from typing import Any
 
 import numpy as np
 
-from nmpc_gap.arena.scene import WORKSPACE_HIGH, WORKSPACE_LOW
+from nmpc_gap.arena.grid import WORKSPACE_HIGH, WORKSPACE_LOW
 from nmpc_gap.arena.unicycle import U_HIGH
 from nmpc_gap.arena.waypoint import WaypointProblem
+from nmpc_gap.certify._validation import check_positive_float, check_positive_int
 
 __all__ = [
     "IpoptSettings",
@@ -115,18 +116,11 @@ class IpoptSettings:
     """``hessian_approximation``: ``"exact"`` or ``"limited-memory"``."""
 
     def __post_init__(self) -> None:
-        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or \
-                self.max_iter < 1:
-            raise ValueError(f"max_iter must be an integer >= 1, got {self.max_iter!r}")
-        if isinstance(self.acceptable_iter, bool) or not isinstance(self.acceptable_iter, int) \
-                or self.acceptable_iter < 0:
-            raise ValueError(f"acceptable_iter must be an integer >= 0, got "
-                             f"{self.acceptable_iter!r}")
+        check_positive_int("max_iter", self.max_iter)
+        check_positive_int("acceptable_iter", self.acceptable_iter, minimum=0)
         for name in ("tol", "acceptable_tol", "acceptable_obj_change_tol", "mu_init",
                      "bound_push"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be finite and > 0, got {v!r}")
+            check_positive_float(name, getattr(self, name))
         if self.hessian not in ("exact", "limited-memory"):
             raise ValueError(f"hessian must be 'exact' or 'limited-memory', got {self.hessian!r}")
 

@@ -99,7 +99,7 @@ def plot_gap_distribution(
 def plot_validation(results: Sequence[Any], *, axes: Sequence[Any] | None = None) -> Any:
     """Fig. 4 analog: one panel per N_p of validation gaps, certified bound and 99 % cutoff.
 
-    ``results`` are :class:`~nmpc_gap.calibration.validate.ValidationResult` objects. Returns the
+    ``results`` are :class:`~nmpc_gap.calibration.validation.ValidationResult` objects. Returns the
     figure (``axes[0].figure`` when ``axes`` are given).
     """
     res = sorted(results, key=lambda r: r.n_samples)
@@ -118,7 +118,7 @@ def plot_validation(results: Sequence[Any], *, axes: Sequence[Any] | None = None
 def plot_calibration(run: Any, *, axes: Sequence[Any] | None = None) -> Any:
     """Per N_p, the calibration gaps with the certified bound (the maximum) and their 99 % point.
 
-    ``run`` is a :class:`~nmpc_gap.calibration.calibrate.CalibrationRun`. Returns the figure.
+    ``run`` is a :class:`~nmpc_gap.calibration.run.CalibrationRun`. Returns the figure.
     """
     nps = list(run.spec.n_samples)
     gaps = run.gaps()

@@ -43,7 +43,7 @@ import numpy as np
 
 from nmpc_gap.arena.waypoint import WaypointProblem
 from nmpc_gap.calibration.nlp import IpoptSettings, Refinement, get_refiner, screen
-from nmpc_gap.certify._validation import as_generator, check_positive_int
+from nmpc_gap.certify._validation import as_generator, check_positive_float, check_positive_int
 
 __all__ = [
     "ReferenceSettings",
@@ -58,12 +58,6 @@ __all__ = [
 
 W_INSET = 1e-6
 """Projections onto the waypoint set stay this far (m) inside ``W`` (see :func:`project`)."""
-
-
-def _positive_float(name: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-        raise ValueError(f"{name} must be finite and > 0, got {v!r}")
-    return float(v)
 
 
 @dataclass(frozen=True)
@@ -104,7 +98,7 @@ class ReferenceSettings:
         check_positive_int("local_rounds", self.local_rounds)
         check_positive_int("local_samples", self.local_samples)
         for name in ("distinct_radius", "local_radius"):
-            _positive_float(name, getattr(self, name))
+            check_positive_float(name, getattr(self, name))
         if isinstance(self.ipopt, dict):
             object.__setattr__(self, "ipopt", IpoptSettings(**self.ipopt))
         if not isinstance(self.ipopt, IpoptSettings):
@@ -187,10 +181,9 @@ def project(problem: WaypointProblem, points: np.ndarray) -> tuple[np.ndarray, n
 
     Why the inset: the reference is the optimum up to sets of zero area (no sampling controller
     can ever draw a point of a line), and on the boundary of ``W`` the cost need not be the limit
-    of its values inside. (The case that motivated it, an obstacle edge on ``W``'s boundary
-    counted as free while ``S`` there was the obstacle fill value, is now blocked in
-    :meth:`Scene.in_obstacle` too; the inset stays as a guard.) 1e-6 m inside changes ``J`` by at
-    most ~1e-6 elsewhere.
+    of its values inside (e.g. an obstacle edge on ``W``'s boundary, which
+    :meth:`Scene.in_obstacle` also counts as obstacle; the inset is a second guard). 1e-6 m
+    inside changes ``J`` by at most ~1e-6 elsewhere.
     """
     sp = problem.space
     P = np.asarray(points, dtype=float).reshape(-1, 2)
@@ -213,13 +206,19 @@ def _checked(problem: WaypointProblem, points: np.ndarray) -> np.ndarray:
     return J
 
 
-def _cost(problem: WaypointProblem, points: np.ndarray) -> np.ndarray:
-    """``J`` at projected points; points outside the waypoint set get ``inf``."""
+def _projected_cost(problem: WaypointProblem, points: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """``(projected points, J there)``; points outside the waypoint set get ``inf``."""
     Q, inside = project(problem, points)
     J = np.full(Q.shape[0], np.inf)
     if inside.any():
         J[inside] = _checked(problem, Q[inside])
-    return J
+    return Q, J
+
+
+def _cost(problem: WaypointProblem, points: np.ndarray) -> np.ndarray:
+    """``J`` at projected points; points outside the waypoint set get ``inf``."""
+    return _projected_cost(problem, points)[1]
 
 
 def _rim(problem: WaypointProblem, n: int) -> np.ndarray:
@@ -280,10 +279,7 @@ def local_search(
         rad = rho[:, None] * np.sqrt(u[..., 0])
         ang = (2.0 * math.pi) * u[..., 1]
         P = C[:, None, :] + rad[..., None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
-        Q, inside = project(problem, P.reshape(-1, 2))
-        J = np.full(Q.shape[0], np.inf)
-        if inside.any():
-            J[inside] = _checked(problem, Q[inside])
+        Q, J = _projected_cost(problem, P.reshape(-1, 2))
         J = J.reshape(m, n_samples)
         k = np.argmin(J, axis=1)
         best = J[rows, k]
@@ -295,6 +291,36 @@ def local_search(
 
 
 # ----------------------------------------------------------------------------- the reference
+def _refine(problem: WaypointProblem, s: ReferenceSettings, pool_X: np.ndarray,
+            pool_J: np.ndarray) -> tuple[list[Refinement], np.ndarray, np.ndarray, np.ndarray]:
+    """IPOPT from the ``top_k`` best distinct candidates: ``(refinements, J at each refined
+    point (inf if unusable), the usable points projected onto the waypoint set, their J)``."""
+    starts = pool_X[_distinct(pool_X, pool_J, s.top_k, s.distinct_radius)]
+    active = screen(problem)  # once: it keys the structure and fills the parameters
+    refiner = get_refiner(problem, s.ipopt, active)
+    refinements = refiner.refine(problem, starts, refiner.parameters(problem, active))
+    ok = np.array([r.x is not None for r in refinements])
+    refined_values = np.full(len(refinements), np.inf)
+    IX, IJ = np.empty((0, 2)), np.empty(0)
+    if ok.any():
+        IX, _ = project(problem, np.array([r.x for r in refinements if r.x is not None]))
+        IJ = _cost(problem, IX)
+        refined_values[ok] = IJ
+    return refinements, refined_values, IX, IJ
+
+
+def _best(points: list[np.ndarray], values: list[np.ndarray], sources: list[str],
+          default: np.ndarray) -> tuple[float, np.ndarray, str]:
+    """``(value, point, source)`` of the lowest value over the stages (first one on ties)."""
+    best_val, best_x, best_src = math.inf, default, "samples"
+    for P, V, src in zip(points, values, sources, strict=True):
+        if V.size:
+            j = int(np.argmin(V))
+            if V[j] < best_val:
+                best_val, best_x, best_src = float(V[j]), P[j], src
+    return best_val, best_x, best_src
+
+
 def reference_optimum(
     problem: WaypointProblem,
     *,
@@ -342,16 +368,8 @@ def reference_optimum(
     pool_J = np.concatenate([JU, JR])
     if pool_J.min() > 0.0:  # J = 0 is the exact minimum (S >= 0): nothing to refine
         if s.top_k:
-            starts = pool_X[_distinct(pool_X, pool_J, s.top_k, s.distinct_radius)]
-            active = screen(problem)  # once: it keys the structure and fills the parameters
-            refiner = get_refiner(problem, s.ipopt, active)
-            refinements = refiner.refine(problem, starts, refiner.parameters(problem, active))
-            ok = np.array([r.x is not None for r in refinements])
-            refined_values = np.full(len(refinements), np.inf)
-            if ok.any():
-                IX, _ = project(problem, np.array([r.x for r in refinements if r.x is not None]))
-                IJ = _cost(problem, IX)
-                refined_values[ok] = IJ
+            refinements, refined_values, IX, IJ = _refine(problem, s, pool_X, pool_J)
+            if IX.shape[0]:
                 n_eval += IX.shape[0]
                 points.append(IX)
                 values.append(IJ)
@@ -368,12 +386,7 @@ def reference_optimum(
             values.append(LJ)
             sources.append("local")
 
-    best_val, best_x, best_src = math.inf, U[0], "samples"
-    for P, V, src in zip(points, values, sources, strict=True):
-        if V.size:
-            j = int(np.argmin(V))
-            if V[j] < best_val:
-                best_val, best_x, best_src = float(V[j]), P[j], src
+    best_val, best_x, best_src = _best(points, values, sources, U[0])
     search_value = best_val
     if candidates is not None:
         CX = np.asarray(candidates, dtype=float).reshape(-1, 2)

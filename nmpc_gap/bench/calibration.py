@@ -16,7 +16,6 @@ recorded because other processes on the machine change the figures.
 
 from __future__ import annotations
 
-import os
 import time
 from typing import Any
 
@@ -25,10 +24,6 @@ __all__ = ["run", "report"]
 TARGET_CALIBRATION_S = 30.0
 TARGET_VALIDATION_S = 15 * 60.0
 TARGET_SPEEDUP = 1.7
-
-
-def _load() -> list[float] | None:
-    return list(os.getloadavg()) if hasattr(os, "getloadavg") else None
 
 
 def _burn(_: int = 0) -> float:
@@ -69,14 +64,14 @@ def parallel_ceiling(workers: int = 2, repeats: int = 5) -> float:
 def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
     """Time calibration (1 and 2 workers) and validation (2 workers); return the figures."""
     from nmpc_gap.bench.timing import machine_info
-    from nmpc_gap.calibration.calibrate import run_calibration
-    from nmpc_gap.calibration.executors import available_cpus
-    from nmpc_gap.calibration.validate import validate
+    from nmpc_gap.calibration.driver import run_calibration
+    from nmpc_gap.calibration.executors import available_cpus, load_average
+    from nmpc_gap.calibration.validation import validate
 
     n_env = 60 if quick else 459
     n_val = 100 if quick else 2000
     res: dict[str, Any] = {"machine": machine_info(), "available_cpus": available_cpus(),
-                           "quick": quick, "n_environments": n_env, "load_before": _load()}
+                           "quick": quick, "n_environments": n_env, "load_before": load_average()}
     # warm-up: numba's cached kernels, the IPOPT solver and the environment sampler are built
     # once per process; forked workers inherit them, so both timed runs start warm
     run_calibration(4, 300, 0.01, seed=seed + 1, workers=1, progress=False)
@@ -117,7 +112,7 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
         validation_50000_extrapolated_seconds=50_000 * t_val / n_val,
         validation_fraction_under=val.fraction_under,
         validation_cutoff=val.cutoff,
-        load_after=_load(),
+        load_after=load_average(),
     )
     return res
 
@@ -128,7 +123,7 @@ def _fmt_load(v: list[float] | None) -> str:
 
 def report(res: dict[str, Any]) -> str:
     """Markdown summary of :func:`run`."""
-    from nmpc_gap.bench.timing import markdown_table
+    from nmpc_gap.reporting import markdown_table
 
     n = res["n_environments"]
     rows = [

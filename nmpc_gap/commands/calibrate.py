@@ -19,8 +19,11 @@ every finished batch).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
+from collections.abc import Iterator
+from concurrent.futures import Executor
 from pathlib import Path
 
 DEFAULT_OUT = Path("nmpc-gap-calibration")
@@ -38,6 +41,19 @@ def add_execution_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resume", action="store_true",
                    help="continue from the checkpoint in --out (default: start afresh)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+@contextlib.contextmanager
+def execution_workers(args: argparse.Namespace) -> Iterator[int | Executor]:
+    """``workers=`` for ``--workers N`` or, with ``--scheduler ADDRESS``, a Dask cluster's
+    executor (closed on exit)."""
+    if args.scheduler is None:
+        yield args.workers
+        return
+    from nmpc_gap.calibration.executors import DaskExecutor
+
+    with DaskExecutor(args.scheduler) as executor:
+        yield executor
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -71,7 +87,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from nmpc_gap.calibration.calibrate import run_calibration
+    from nmpc_gap.calibration.driver import run_calibration
     from nmpc_gap.calibration.reference import ReferenceSettings
 
     out: Path = args.out
@@ -81,21 +97,22 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
     t0 = time.perf_counter()
     try:
-        res = run_calibration(
-            args.environments,
-            args.samples,
-            args.epsilon,
-            seed=args.seed,
-            states=args.states,
-            workers=None if args.scheduler else args.workers,
-            scheduler=args.scheduler,
-            checkpoint=checkpoint,
-            resume=args.resume,
-            progress=not args.no_progress,
-            reference=ReferenceSettings(n_samples=args.reference_samples, top_k=args.top_k),
-            dense_check=args.dense_check,
-            batch_size=args.batch_size,
-        )
+        with execution_workers(args) as workers:
+            res = run_calibration(
+                args.environments,
+                args.samples,
+                args.epsilon,
+                seed=args.seed,
+                states=args.states,
+                workers=workers,
+                checkpoint=checkpoint,
+                resume=args.resume,
+                progress=not args.no_progress,
+                reference=ReferenceSettings(n_samples=args.reference_samples,
+                                            top_k=args.top_k),
+                dense_check=args.dense_check,
+                batch_size=args.batch_size,
+            )
     except KeyboardInterrupt:
         print(f"nmpc-gap calibrate: interrupted; finished batches are in {checkpoint}; run the "
               "same command with --resume to continue", file=sys.stderr)

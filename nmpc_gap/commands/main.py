@@ -26,12 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"nmpc-gap {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS:
-        try:
-            module = importlib.import_module(f"nmpc_gap.commands.{name}")
-        except ModuleNotFoundError as exc:  # a command whose module is not built yet
-            if exc.name != f"nmpc_gap.commands.{name}":
-                raise
-            continue
+        module = importlib.import_module(f"nmpc_gap.commands.{name}")
         module.register(sub)
     return parser
 
@@ -45,8 +40,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except (ValueError, TypeError, FileNotFoundError) as exc:
+    except (ValueError, TypeError) as exc:
         print(f"nmpc-gap {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a path that is a directory, unreadable, read-only, under a file
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"nmpc-gap {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(f"nmpc-gap {args.command}: error: not enough memory for these arguments "
+              "(fewer samples, environments or a smaller batch size)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"nmpc-gap {args.command}: interrupted", file=sys.stderr)

@@ -14,7 +14,7 @@ import sys
 import time
 from pathlib import Path
 
-from nmpc_gap.commands.calibrate import add_execution_args
+from nmpc_gap.commands.calibrate import add_execution_args, execution_workers
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -41,22 +41,22 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from nmpc_gap.calibration.validate import save_validation, validate
+    from nmpc_gap.calibration.validation import save_validation, validate_many
 
     out: Path = args.out if args.out is not None else args.certificates[0].parent
     t0 = time.perf_counter()
-    results = validate(
-        list(args.certificates),
-        args.environments,
-        seed=args.seed,
-        workers=None if args.scheduler else args.workers,
-        scheduler=args.scheduler,
-        checkpoint=out / "validation_checkpoint.jsonl",
-        resume=args.resume,
-        progress=not args.no_progress,
-        dense_check=args.dense_check,
-        batch_size=args.batch_size,
-    )
+    with execution_workers(args) as workers:
+        results = validate_many(
+            list(args.certificates),
+            args.environments,
+            seed=args.seed,
+            workers=workers,
+            checkpoint=out / "validation_checkpoint.jsonl",
+            resume=args.resume,
+            progress=not args.no_progress,
+            dense_check=args.dense_check,
+            batch_size=args.batch_size,
+        )
     paths = save_validation(results, out)
     wall = time.perf_counter() - t0
     ok = True

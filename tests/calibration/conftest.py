@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from nmpc_gap.calibration.calibrate import DenseCheckSettings
 from nmpc_gap.calibration.nlp import IpoptSettings
 from nmpc_gap.calibration.reference import ReferenceSettings
+from nmpc_gap.calibration.spec import DenseCheckSettings
 
 FAST_REFERENCE = ReferenceSettings(n_samples=400, rim_points=128, local_candidates=3,
                                    local_rounds=5, local_samples=24, top_k=2,

@@ -1,4 +1,5 @@
-"""calibrate(): Theorem 3 certificates, determinism across executors, files, failures."""
+"""calibrate() / run_calibration(): Theorem 3 certificates, determinism across workers, files,
+failures, argument errors."""
 
 from __future__ import annotations
 
@@ -9,17 +10,17 @@ import numpy as np
 import pytest
 
 from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC
-from nmpc_gap.calibration import calibrate, run_calibration
+from nmpc_gap.calibration import DaskExecutor, calibrate, run_calibration
 from nmpc_gap.certify.records import CertificateError
 from nmpc_gap.mpc.certificate import CalibrationCertificate, CertificateMismatchError
 
 R = 14
-calibrate_module = importlib.import_module("nmpc_gap.calibration.calibrate")
+environments_module = importlib.import_module("nmpc_gap.calibration.environments")
 
 
 @pytest.fixture(scope="module")
 def serial_run():
-    from nmpc_gap.calibration.calibrate import DenseCheckSettings
+    from nmpc_gap.calibration import DenseCheckSettings
     from nmpc_gap.calibration.nlp import IpoptSettings
     from nmpc_gap.calibration.reference import ReferenceSettings
 
@@ -91,8 +92,9 @@ def test_process_pool_and_executor_equal_serial(serial_run):
     kwargs, run = serial_run
     pooled = run_calibration(R, [200, 300], 0.01, seed=3, workers=2, batch_size=3, **kwargs)
     with ProcessPoolExecutor(max_workers=2) as ex:
-        given = run_calibration(R, [200, 300], 0.01, seed=3, executor=ex, batch_size=5,
+        given = run_calibration(R, [200, 300], 0.01, seed=3, workers=ex, batch_size=5,
                                 **kwargs)
+    assert given.timing["executor"] == "ProcessPoolExecutor (caller's)"
     for n in (200, 300):
         assert pooled.certificates[n].content() == run.certificates[n].content()
         assert given.certificates[n].content() == run.certificates[n].content()
@@ -104,18 +106,19 @@ def test_dask_local_cluster_equals_serial(serial_run):
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   host="127.0.0.1", dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
-        res = run_calibration(R, [200, 300], 0.01, seed=3, executor=client.get_executor(),
+        res = run_calibration(R, [200, 300], 0.01, seed=3, workers=client.get_executor(),
                               batch_size=4, **kwargs)
-        by_address = run_calibration(R, [200, 300], 0.01, seed=3,
-                                     scheduler=cluster.scheduler_address, batch_size=7,
-                                     **kwargs)
+        with DaskExecutor(cluster.scheduler_address) as ex:
+            by_address = run_calibration(R, [200, 300], 0.01, seed=3, workers=ex, batch_size=7,
+                                         **kwargs)
+        assert by_address.timing["executor"].startswith("dask ")
     for n in (200, 300):
         assert res.certificates[n].content() == run.certificates[n].content()
         assert by_address.certificates[n].content() == run.certificates[n].content()
 
 
 def test_failures_are_recorded_and_refused(fast_kwargs, monkeypatch):
-    real = calibrate_module.reference_optimum
+    real = environments_module.reference_optimum
     calls = {"n": 0}
 
     def flaky(problem, **kw):
@@ -124,7 +127,7 @@ def test_failures_are_recorded_and_refused(fast_kwargs, monkeypatch):
             raise RuntimeError("injected IPOPT crash")
         return real(problem, **kw)
 
-    monkeypatch.setattr(calibrate_module, "reference_optimum", flaky)
+    monkeypatch.setattr(environments_module, "reference_optimum", flaky)
     cert = calibrate(6, 300, 0.01, seed=1, **fast_kwargs)
     assert cert.failures == 1
     assert cert.failed[0][0] == 2 and "injected IPOPT crash" in cert.failed[0][1]
@@ -157,7 +160,7 @@ def test_nan_cost_is_a_failure(fast_kwargs, monkeypatch):
 
 
 def test_closed_loop_states(fast_kwargs):
-    from nmpc_gap.calibration.calibrate import ClosedLoopSettings
+    from nmpc_gap.calibration import ClosedLoopSettings
 
     run = run_calibration(3, 300, 0.01, seed=2, states="closed_loop",
                           closed_loop=ClosedLoopSettings(max_steps=40), **fast_kwargs)
@@ -174,8 +177,21 @@ def test_argument_errors_name_the_parameter(fast_kwargs):
     with pytest.raises(ValueError, match="epsilon"):
         calibrate(3, 300, epsilon=1.5, **fast_kwargs)
     with pytest.raises(ValueError, match="n_samples"):
-        calibrate(3, [300, 300], **fast_kwargs)
+        run_calibration(3, [300, 300], **fast_kwargs)
     with pytest.raises(ValueError, match="workers"):
         calibrate(3, 300, workers=0, **fast_kwargs)
-    with pytest.raises(ValueError, match="at most one"):
-        calibrate(3, 300, workers=2, scheduler="tcp://127.0.0.1:1", **fast_kwargs)
+    with pytest.raises(TypeError, match="workers"):
+        calibrate(3, 300, workers="2", **fast_kwargs)
+
+
+def test_one_return_type_and_one_parallelism_argument(fast_kwargs):
+    # calibrate certifies one N_p; several go through run_calibration
+    with pytest.raises(TypeError, match="run_calibration"):
+        calibrate(3, [200, 300], **fast_kwargs)
+    # workers is the only parallelism argument; the removed ones say what to use instead
+    with pytest.raises(TypeError, match="workers="):
+        run_calibration(3, 300, executor=None, **fast_kwargs)
+    with pytest.raises(TypeError, match="DaskExecutor"):
+        calibrate(3, 300, scheduler="tcp://127.0.0.1:1", **fast_kwargs)
+    with pytest.raises(TypeError, match="'n_workers'"):
+        calibrate(3, 300, n_workers=2, **fast_kwargs)

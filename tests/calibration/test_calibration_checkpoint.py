@@ -18,26 +18,26 @@ from nmpc_gap.calibration import CheckpointError, run_calibration
 R = 16
 SCRIPT = textwrap.dedent("""
     import importlib, sys, time
-    cal = importlib.import_module("nmpc_gap.calibration.calibrate")
-    from nmpc_gap.calibration.calibrate import DenseCheckSettings
+    envs = importlib.import_module("nmpc_gap.calibration.environments")
+    from nmpc_gap.calibration import DenseCheckSettings, run_calibration
     from nmpc_gap.calibration.nlp import IpoptSettings
     from nmpc_gap.calibration.reference import ReferenceSettings
 
-    real = cal.compute_environment
+    real = envs.compute_environment
     def slow(spec, i):
         time.sleep(0.15)  # make the run long enough to be interrupted; results unchanged
         return real(spec, i)
-    cal.compute_environment = slow
+    envs.compute_environment = slow
     ref = ReferenceSettings(n_samples=400, rim_points=128, local_candidates=3, local_rounds=5,
                             local_samples=24, top_k=2, ipopt=IpoptSettings(max_iter=10))
-    cal.run_calibration({R}, [200, 300], 0.01, seed=4, reference=ref,
-                        dense_check=DenseCheckSettings(0.25, 20_000), progress=False,
-                        checkpoint=sys.argv[1], batch_size=2, workers={workers})
+    run_calibration({R}, [200, 300], 0.01, seed=4, reference=ref,
+                    dense_check=DenseCheckSettings(0.25, 20_000), progress=False,
+                    checkpoint=sys.argv[1], batch_size=2, workers={workers})
 """)
 
 
 def _kwargs(fast_reference):
-    from nmpc_gap.calibration.calibrate import DenseCheckSettings
+    from nmpc_gap.calibration import DenseCheckSettings
 
     return {"reference": fast_reference, "dense_check": DenseCheckSettings(0.25, 20_000),
             "progress": False}
@@ -69,7 +69,7 @@ def _interrupt(tmp_path: Path, sig: int, workers: int) -> Path:
 
 @pytest.fixture(scope="module")
 def uninterrupted():
-    from nmpc_gap.calibration.calibrate import DenseCheckSettings
+    from nmpc_gap.calibration import DenseCheckSettings
     from nmpc_gap.calibration.nlp import IpoptSettings
     from nmpc_gap.calibration.reference import ReferenceSettings
 

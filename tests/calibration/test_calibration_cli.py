@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from nmpc_gap.arena.waypoint import PercentileMPC
 from nmpc_gap.commands.main import main
@@ -53,6 +54,18 @@ def test_cli_calibrate_and_validate(tmp_path, capsys):
     d = json.loads((vout / "validation_np300.json").read_text())
     assert d["n_environments"] == 10 and len(d["interval"]) == 2
     assert (vout / "validation_gaps.png").exists()
+
+
+def test_cli_scheduler_runs_on_a_dask_cluster(tmp_path, capsys):
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        rc = main(["calibrate", "--environments", "3", "--samples", "300", "--out",
+                   str(tmp_path), "--scheduler", cluster.scheduler_address,
+                   "--reference-samples", "300", "--top-k", "1", "--dense-check", "0",
+                   "--no-progress"])
+    assert rc == 0
+    assert f"dask {cluster.scheduler_address} (1 workers)" in capsys.readouterr().out
 
 
 def test_cli_errors_are_clear(tmp_path, capsys):

@@ -8,8 +8,14 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from nmpc_gap.calibration import clopper_pearson, run_calibration, save_validation, validate
-from nmpc_gap.calibration.calibrate import DenseCheckSettings, make_spec
+from nmpc_gap.calibration import (
+    clopper_pearson,
+    run_calibration,
+    save_validation,
+    validate,
+    validate_many,
+)
+from nmpc_gap.calibration.spec import DenseCheckSettings, make_spec
 from nmpc_gap.mpc.certificate import CertificateMismatchError, config_hash
 
 
@@ -51,7 +57,7 @@ def test_validation_environments_are_fresh():
 
 def test_monte_carlo_validation(calibrated, tmp_path, coverage_check):
     certs = [calibrated.certificates[n] for n in (200, 300)]
-    res = validate(certs, 150, workers=2, progress=False)
+    res = validate_many(certs, 150, workers=2, progress=False)
     assert set(res) == {200, 300}
     for n, r in res.items():
         cert = calibrated.certificates[n]
@@ -76,6 +82,16 @@ def test_monte_carlo_validation(calibrated, tmp_path, coverage_check):
     np.testing.assert_array_equal(one.gaps, res[300].gaps)
 
 
+def test_validate_takes_one_certificate_and_validate_many_several(calibrated):
+    certs = [calibrated.certificates[n] for n in (200, 300)]
+    with pytest.raises(TypeError, match="validate_many"):
+        validate(certs, 5, progress=False)
+    with pytest.raises(TypeError, match="use validate for one"):
+        validate_many(certs[0], 5, progress=False)
+    with pytest.raises(TypeError, match="states"):  # validation takes its spec from the cert
+        validate(certs[0], 5, progress=False, states="closed_loop")
+
+
 def test_validation_refuses_other_controllers(calibrated):
     cert = calibrated.certificates[300]
     cfg = dict(cert.config)
@@ -87,5 +103,5 @@ def test_validation_refuses_other_controllers(calibrated):
     with pytest.raises(ValueError, match="failed environment"):
         validate(failed, 5, progress=False)
     with pytest.raises(ValueError, match="differ only in N_p"):
-        validate([cert, dataclasses.replace(calibrated.certificates[200], states="closed_loop")],
-                 5, progress=False)
+        validate_many([cert, dataclasses.replace(calibrated.certificates[200],
+                                                 states="closed_loop")], 5, progress=False)

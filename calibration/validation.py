@@ -4,8 +4,9 @@ The paper checks Theorem 3 by drawing 50 000 further environments, computing the
 percentile solution in each exactly as during calibration, and comparing the empirical
 distribution with the certified bound: the bound should exceed the empirical 99 % cutoff.
 :func:`validate` does that for a :class:`~nmpc_gap.mpc.certificate.CalibrationCertificate`
-(or several, one per ``N_p``, sharing environments and references) and also reports the fraction
-of gaps at or under the bound with a Clopper-Pearson interval: Theorem 3 claims
+(:func:`validate_many` for several, one per ``N_p``, sharing environments and references) and
+also reports the fraction of gaps at or under the bound with a Clopper-Pearson interval:
+Theorem 3 claims
 ``P[gap <= bound] >= 1 - epsilon`` (with the certificate's confidence), so an interval lying
 wholly below ``1 - epsilon`` would refute the certificate.
 
@@ -20,32 +21,34 @@ disjoint from every calibration environment ``SeedSequence(seed, spawn_key=(i,))
 
 from __future__ import annotations
 
+import json
 import math
 import os
 from collections.abc import Sequence
-from concurrent.futures import Executor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Unpack
 
 import numpy as np
 
 from nmpc_gap.arena.scene import SceneDistribution
 from nmpc_gap.arena.waypoint import MPCConfig
-from nmpc_gap.calibration.calibrate import (
-    ClosedLoopSettings,
-    DenseCheckSettings,
-    RunSpec,
-    execute,
-    reference_figures,
-)
+from nmpc_gap.calibration.aggregate import reference_figures, split_records
+from nmpc_gap.calibration.driver import execute
+from nmpc_gap.calibration.files import savez_atomic, write_text_atomic
+from nmpc_gap.calibration.options import ExecutionOptions, split_options
 from nmpc_gap.calibration.reference import ReferenceSettings
+from nmpc_gap.calibration.spec import ClosedLoopSettings, DenseCheckSettings, RunSpec
 from nmpc_gap.certify._validation import check_positive_int, check_probability
 from nmpc_gap.certify.binomial import clopper_pearson
 from nmpc_gap.certify.records import CertificateError
 from nmpc_gap.mpc.certificate import CalibrationCertificate, config_hash, diff_configs
 
-__all__ = ["ValidationResult", "validate", "clopper_pearson", "spec_from_certificates"]
+__all__ = ["ValidationResult", "validate", "validate_many", "save_validation",
+           "spec_from_certificates"]
+
+CertificateSource = CalibrationCertificate | str | os.PathLike[str]
+"""A certificate, or the path of its JSON file."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,7 +154,7 @@ class ValidationResult:
         )
 
 
-def _load(cert: CalibrationCertificate | str | os.PathLike[str]) -> CalibrationCertificate:
+def _load(cert: CertificateSource) -> CalibrationCertificate:
     return cert if isinstance(cert, CalibrationCertificate) else \
         CalibrationCertificate.from_json(cert)
 
@@ -191,10 +194,8 @@ def spec_from_certificates(
                                "not produced by nmpc_gap.calibration.calibrate") from None
     cl = first.reference.get("closed_loop")
     closed_loop = ClosedLoopSettings(**cl) if cl else ClosedLoopSettings()
-    dense = dense_check if isinstance(dense_check, DenseCheckSettings) else \
-        DenseCheckSettings(fraction=dense_check,
-                           n_points=int(first.reference.get("dense_check", {})
-                                        .get("n_points", 200_000)))
+    dense = DenseCheckSettings.coerce(
+        dense_check, n_points=int(first.reference.get("dense_check", {}).get("n_points", 200_000)))
     spec = RunSpec(
         n_environments=check_positive_int("n_environments", n_environments),
         n_samples=tuple(int(c.n_samples) for c in certificates),
@@ -214,106 +215,119 @@ def spec_from_certificates(
     return spec
 
 
-def validate(
-    certificate: CalibrationCertificate | str | os.PathLike[str] | Sequence[Any],
+def _result(cert: CalibrationCertificate, k: int, spec: RunSpec,
+            records: list[dict[str, Any]], level: float,
+            timing: dict[str, Any]) -> ValidationResult:
+    """The validation of the ``k``-th certificate of the run."""
+    ok, failed = split_records(records)
+    gaps = np.array([r["gap"][k] for r in ok], dtype=float)
+    if gaps.size:
+        under = int(np.sum(gaps <= cert.bound))
+        cutoff = float(np.quantile(gaps, 1.0 - cert.epsilon, method="higher"))
+        interval = clopper_pearson(under, gaps.size, level)
+        frac = under / gaps.size
+    else:
+        cutoff, interval, frac = math.nan, (0.0, 1.0), math.nan
+    return ValidationResult(
+        n_samples=cert.n_samples,
+        bound=cert.bound,
+        epsilon=cert.epsilon,
+        confidence=cert.confidence,
+        n_environments=int(gaps.size),
+        gaps=gaps,
+        cutoff=cutoff,
+        fraction_under=frac,
+        interval=interval,
+        interval_level=level,
+        failures=len(failed),
+        failed=failed,
+        seed=spec.seed,
+        certificate_hash=cert.config_hash,
+        reference=reference_figures(records, k, spec),
+        timing=dict(timing),
+    )
+
+
+def validate_many(
+    certificates: Sequence[CertificateSource],
     n_environments: int = 50_000,
     *,
     seed: int | None = None,
-    workers: int | None = None,
-    executor: Executor | None = None,
-    scheduler: str | None = None,
-    checkpoint: str | os.PathLike[str] | None = None,
-    resume: bool = True,
-    progress: bool = True,
     interval_level: float = 0.95,
     dense_check: float | DenseCheckSettings = 0.0,
-    batch_size: int | None = None,
-) -> ValidationResult | dict[int, ValidationResult]:
+    **options: Unpack[ExecutionOptions],
+) -> dict[int, ValidationResult]:
+    """Validate certificates that differ only in ``N_p`` on shared fresh environments.
+
+    The environments and (at start poses) the references are computed once for all of them;
+    the result is ``N_p -> ValidationResult``. Arguments as for :func:`validate`.
+    """
+    if isinstance(certificates, (CalibrationCertificate, str, os.PathLike)):
+        raise TypeError("validate_many takes a sequence of certificates; use validate for one")
+    certs = [_load(c) for c in certificates]
+    if not certs:
+        raise ValueError("certificates must not be empty")
+    level = check_probability("interval_level", interval_level, high_open=True)
+    _, execution = split_options(dict(options), "validate_many", spec=False)
+    spec = spec_from_certificates(certs, n_environments, seed=seed, dense_check=dense_check)
+    records, timing = execute(spec, desc="validate", **execution)
+    return {cert.n_samples: _result(cert, k, spec, records, level, timing)
+            for k, cert in enumerate(certs)}
+
+
+def validate(
+    certificate: CertificateSource,
+    n_environments: int = 50_000,
+    *,
+    seed: int | None = None,
+    interval_level: float = 0.95,
+    dense_check: float | DenseCheckSettings = 0.0,
+    **options: Unpack[ExecutionOptions],
+) -> ValidationResult:
     """Validate a certificate on ``n_environments`` fresh environments (paper Fig. 4).
 
     Parameters
     ----------
-    certificate : CalibrationCertificate, path, or a sequence of them
-        Several certificates (one per N_p, otherwise identical) share environments and
-        references; the result is then a dict ``N_p -> ValidationResult``.
+    certificate : CalibrationCertificate or path
+        The certificate (several sharing environments: :func:`validate_many`).
     n_environments : int
         Fresh environments (paper: 50 000).
     seed : int, optional
         Root seed (default: the certificate's); environments are disjoint from calibration's.
-    workers, executor, scheduler, checkpoint, resume, progress, batch_size
-        As for :func:`nmpc_gap.calibration.calibrate`.
     interval_level : float
         Level of the Clopper-Pearson interval of ``P[gap <= bound]``.
     dense_check : float or DenseCheckSettings
         Share of validation environments whose reference gets the dense check (default none).
+    **options
+        :class:`~nmpc_gap.calibration.options.ExecutionOptions` (``workers``, ``checkpoint``,
+        ``resume``, ``progress``, ``batch_size``), as for :func:`~nmpc_gap.calibration.calibrate`.
     """
-    single = isinstance(certificate, (CalibrationCertificate, str, os.PathLike))
-    certs = [_load(certificate)] if single else [_load(c) for c in certificate]
-    if not certs:
-        raise ValueError("certificate must not be an empty sequence")
-    level = check_probability("interval_level", interval_level, high_open=True)
-    spec = spec_from_certificates(certs, n_environments, seed=seed, dense_check=dense_check)
-    records, timing = execute(spec, workers=workers, executor=executor, scheduler=scheduler,
-                              checkpoint=checkpoint, resume=resume, progress=progress,
-                              batch_size=batch_size, desc="validate")
-    failed = [[int(r["index"]), str(r["reason"])] for r in records if not r.get("ok")]
-    ok = [r for r in records if r.get("ok")]
-    out: dict[int, ValidationResult] = {}
-    for k, cert in enumerate(certs):
-        gaps = np.array([r["gap"][k] for r in ok], dtype=float)
-        if gaps.size:
-            under = int(np.sum(gaps <= cert.bound))
-            cutoff = float(np.quantile(gaps, 1.0 - cert.epsilon, method="higher"))
-            interval = clopper_pearson(under, gaps.size, level)
-            frac = under / gaps.size
-        else:
-            cutoff, interval, frac = math.nan, (0.0, 1.0), math.nan
-        out[cert.n_samples] = ValidationResult(
-            n_samples=cert.n_samples,
-            bound=cert.bound,
-            epsilon=cert.epsilon,
-            confidence=cert.confidence,
-            n_environments=int(gaps.size),
-            gaps=gaps,
-            cutoff=cutoff,
-            fraction_under=frac,
-            interval=interval,
-            interval_level=level,
-            failures=len(failed),
-            failed=failed,
-            seed=spec.seed,
-            certificate_hash=cert.config_hash,
-            reference=reference_figures(records, k, spec),
-            timing=dict(timing),
-        )
-    return next(iter(out.values())) if single else out
+    if not isinstance(certificate, (CalibrationCertificate, str, os.PathLike)):
+        raise TypeError(f"validate takes one certificate or path, got "
+                        f"{type(certificate).__name__}; use validate_many for several")
+    split_options(dict(options), "validate", spec=False)
+    results = validate_many([certificate], n_environments, seed=seed,
+                            interval_level=interval_level, dense_check=dense_check, **options)
+    return next(iter(results.values()))
 
 
 def save_validation(results: dict[int, ValidationResult] | ValidationResult,
                     out_dir: str | os.PathLike[str], *, plot: bool = True) -> dict[str, Path]:
     """Write ``validation_np{N_p}.json`` per N_p, ``validation_gaps.npz`` and a Fig. 4 plot."""
-    import json
-
     res = {results.n_samples: results} if isinstance(results, ValidationResult) else results
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {}
     for n, r in res.items():
-        p = out / f"validation_np{n}.json"
-        tmp = p.with_name(p.name + ".tmp")
-        tmp.write_text(json.dumps(r.to_dict(), indent=2, allow_nan=False) + "\n")
-        os.replace(tmp, p)
-        paths[f"validation_np{n}"] = p
+        paths[f"validation_np{n}"] = write_text_atomic(
+            out / f"validation_np{n}.json", json.dumps(r.to_dict(), indent=2, allow_nan=False)
+            + "\n")
     arrays: dict[str, np.ndarray] = {"n_samples": np.array(sorted(res), dtype=np.int64)}
     for n, r in res.items():
         arrays[f"gaps_np{n}"] = r.gaps
         arrays[f"bound_np{n}"] = np.array(r.bound)
         arrays[f"cutoff_np{n}"] = np.array(r.cutoff)
-    p = out / "validation_gaps.npz"
-    tmp = out / "validation_gaps.tmp.npz"
-    np.savez(tmp, **arrays)
-    os.replace(tmp, p)
-    paths["gaps"] = p
+    paths["gaps"] = savez_atomic(out / "validation_gaps.npz", arrays)
     if plot:
         from nmpc_gap.calibration.plots import plot_validation
 

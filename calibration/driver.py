@@ -1,0 +1,187 @@
+"""The calibration driver: run every environment of a spec, then certify (paper Theorem 3).
+
+:func:`execute` computes (or resumes from a checkpoint) every environment of a
+:class:`~nmpc_gap.calibration.spec.RunSpec` in batches on the chosen workers, with a progress
+bar; :func:`run_calibration` and :func:`calibrate` are the public entry points on top of it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Sequence
+from concurrent.futures import Executor
+from pathlib import Path
+from typing import Any, Unpack
+
+import numpy as np
+
+from nmpc_gap.calibration.aggregate import build_certificates
+from nmpc_gap.calibration.checkpoint import Checkpoint, key_hash
+from nmpc_gap.calibration.environments import run_environments
+from nmpc_gap.calibration.executors import (
+    load_average,
+    make_batches,
+    open_executor,
+    run_batches,
+    worker_count,
+)
+from nmpc_gap.calibration.options import CalibrationOptions, split_options
+from nmpc_gap.calibration.run import CalibrationRun
+from nmpc_gap.calibration.spec import RunSpec, make_spec
+from nmpc_gap.certify._validation import check_positive_int, check_probability
+from nmpc_gap.mpc.certificate import CalibrationCertificate
+from nmpc_gap.reporting import progress as progress_bar
+
+__all__ = ["execute", "run_calibration", "calibrate", "default_batch_size"]
+
+
+def default_batch_size(n_todo: int, n_workers: int) -> int:
+    """About 16 batches per worker for load balance (a worker's last batch is the others'
+    wait), 8..256 environments each."""
+    return int(min(256, max(8, math.ceil(n_todo / max(1, 16 * n_workers)))))
+
+
+def _open_checkpoint(spec: RunSpec, checkpoint: str | os.PathLike[str] | None,
+                     resume: bool) -> Checkpoint | None:
+    if checkpoint is None:
+        return None
+    path = Path(checkpoint)
+    if not resume and path.exists():
+        path.unlink()
+    return Checkpoint(path, spec.key(), spec.n_environments)
+
+
+def _timing(spec: RunSpec, results: dict[int, dict[str, Any]], todo: list[int], n_done: int,
+            description: str, batch_size: int, n_batches: int, wall: float) -> dict[str, Any]:
+    computed = [results[i]["seconds"] for i in todo]
+    return {
+        "wall_seconds": wall,
+        "executor": description,
+        "batch_size": batch_size,
+        "n_batches": n_batches,
+        "environments_computed": len(todo),
+        "environments_resumed": n_done,
+        "seconds_per_environment": float(np.mean(computed)) if computed else None,
+        "cpu_seconds_total": float(np.sum(computed)) if computed else 0.0,
+        "run_key_hash": key_hash(spec.key()),
+        "load_average": load_average(),
+    }
+
+
+def execute(
+    spec: RunSpec,
+    *,
+    workers: int | Executor | None = 1,
+    checkpoint: str | os.PathLike[str] | None = None,
+    resume: bool = True,
+    progress: bool = True,
+    batch_size: int | None = None,
+    desc: str = "calibrate",
+) -> tuple[list[dict[str, Any]], dict[str, Any]]:
+    """Compute (or resume) every environment of ``spec``; return ``(records, timing)``.
+
+    The keywords are the :class:`~nmpc_gap.calibration.options.ExecutionOptions`; ``desc``
+    labels the progress bar.
+    """
+    t0 = time.perf_counter()
+    n_workers = worker_count(workers)
+    ckpt = _open_checkpoint(spec, checkpoint, resume)
+    done = dict(ckpt.records) if ckpt is not None else {}
+    todo = [i for i in range(spec.n_environments) if i not in done]
+    bs = batch_size if batch_size is not None else default_batch_size(len(todo),
+                                                                      max(n_workers, 2))
+    check_positive_int("batch_size", bs)
+    batches = make_batches(todo, bs)
+    results = dict(done)
+    n_failed = sum(not r.get("ok") for r in done.values())
+    bar: Any = None
+
+    def on_result(records: list[dict[str, Any]]) -> None:
+        nonlocal n_failed
+        if ckpt is not None:
+            ckpt.append(records)
+        for r in records:
+            results[int(r["index"])] = r
+            n_failed += not r.get("ok")
+        bar.update(len(records))
+        if n_failed:
+            bar.set_postfix(failed=n_failed)
+
+    description = "nothing to compute (all environments resumed)"
+    if batches:
+        # the executor first: a forked pool must not inherit the progress bar's thread
+        with open_executor(workers) as (ex, description):
+            bar = progress_bar(desc=desc, enabled=progress, total=spec.n_environments,
+                               unit="env", initial=len(done), leave=True)
+            try:
+                run_batches(run_environments, (spec,), batches, ex, on_result,
+                            max_pending=4 * n_workers if n_workers > 1 else None)
+            finally:
+                bar.close()
+    records = [results[i] for i in range(spec.n_environments)]
+    timing = _timing(spec, results, todo, len(done), description, bs, len(batches),
+                     time.perf_counter() - t0)
+    return records, timing
+
+
+def run_calibration(
+    n_environments: int = 459,
+    n_samples: int | Sequence[int] = 300,
+    epsilon: float = 0.01,
+    **options: Unpack[CalibrationOptions],
+) -> CalibrationRun:
+    """Calibrate one or several ``N_p`` on shared environments; return the whole run.
+
+    The arguments are those of :func:`calibrate`, except that ``n_samples`` may be a sequence:
+    every ``N_p`` then shares the environments and (at start poses) the references, and the
+    run holds one certificate per ``N_p`` (``.certificates[N_p]``), the records, the gaps
+    (``.gaps()``) and :meth:`~nmpc_gap.calibration.run.CalibrationRun.save`.
+    """
+    eps = check_probability("epsilon", epsilon)
+    spec_options, execution = split_options(dict(options), "run_calibration")
+    spec = make_spec(n_environments, n_samples, **spec_options)
+    records, timing = execute(spec, **execution)
+    certs = build_certificates(spec, records, eps, timing)
+    return CalibrationRun(spec=spec, records=tuple(records), certificates=certs, epsilon=eps,
+                          timing=timing)
+
+
+def calibrate(
+    n_environments: int = 459,
+    n_samples: int = 300,
+    epsilon: float = 0.01,
+    **options: Unpack[CalibrationOptions],
+) -> CalibrationCertificate:
+    """Certify the percentile MPC's per-step optimality gap over R environments (Theorem 3).
+
+    Parameters
+    ----------
+    n_environments : int
+        R (paper: 459, which gives confidence 0.99 at epsilon 0.01).
+    n_samples : int
+        N_p of the controller (several: :func:`run_calibration`).
+    epsilon : float
+        The certified gap holds with probability ``1 - epsilon``.
+    **options
+        :class:`~nmpc_gap.calibration.options.CalibrationOptions`: what is computed (``seed``,
+        ``states``, ``config``, ``scene_distribution``, ``reference``, ``dense_check``,
+        ``closed_loop``) and how (``workers`` = an int or any
+        :class:`concurrent.futures.Executor`, ``checkpoint``, ``resume``, ``progress``,
+        ``batch_size``).
+
+    Returns
+    -------
+    CalibrationCertificate
+
+    Examples
+    --------
+    >>> from nmpc_gap.calibration import calibrate
+    >>> cert = calibrate(12, 300, progress=False)          # doctest: +SKIP
+    >>> cert.bound, cert.confidence                        # doctest: +SKIP
+    """
+    if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)):
+        raise TypeError(f"calibrate takes one N_p (an integer), got n_samples={n_samples!r}; "
+                        "use run_calibration for several N_p on shared environments")
+    return run_calibration(n_environments, n_samples, epsilon, **options).certificate

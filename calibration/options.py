@@ -1,0 +1,108 @@
+"""The keyword options of :func:`~nmpc_gap.calibration.calibrate`,
+:func:`~nmpc_gap.calibration.run_calibration` and :func:`~nmpc_gap.calibration.validate`.
+
+They come in two groups, each stated once here and consumed by one function:
+
+* :class:`SpecOptions` — *what* is computed, turned into a
+  :class:`~nmpc_gap.calibration.spec.RunSpec` by :func:`~nmpc_gap.calibration.spec.make_spec`;
+* :class:`ExecutionOptions` — *how* the run is carried out (parallelism, checkpoint, progress),
+  consumed by :func:`~nmpc_gap.calibration.driver.execute`. The results never depend on them.
+
+The functions take them as ``**options: Unpack[CalibrationOptions]`` (or
+``Unpack[ExecutionOptions]`` for validation, whose spec comes from the certificate).
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import Executor
+from typing import TYPE_CHECKING, Any, TypedDict
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from nmpc_gap.arena.scene import SceneDistribution
+    from nmpc_gap.arena.waypoint import MPCConfig
+    from nmpc_gap.calibration.reference import ReferenceSettings
+    from nmpc_gap.calibration.spec import ClosedLoopSettings, DenseCheckSettings
+
+__all__ = ["ExecutionOptions", "SpecOptions", "CalibrationOptions", "split_options"]
+
+
+class ExecutionOptions(TypedDict, total=False):
+    """How a run is carried out; the certified content never depends on these."""
+
+    workers: int | Executor | None
+    """Where batches run (scipy style). An int: ``1`` (default; ``None`` alike) in this process,
+    ``N`` a process pool of N workers, ``-1`` one worker per available CPU. Or any
+    :class:`concurrent.futures.Executor` the caller owns (a process pool, ``dask.distributed
+    .Client(...).get_executor()``, :class:`~nmpc_gap.calibration.executors.DaskExecutor`); it is
+    used, not shut down."""
+
+    checkpoint: str | os.PathLike[str] | None
+    """JSON-lines checkpoint (default none). An existing compatible one is resumed (unless
+    ``resume=False``), an incompatible or corrupted one is refused
+    (:class:`~nmpc_gap.calibration.checkpoint.CheckpointError`)."""
+
+    resume: bool
+    """Continue from an existing checkpoint (default True); False deletes it first."""
+
+    progress: bool
+    """Show a progress bar (default True)."""
+
+    batch_size: int | None
+    """Environments per submitted task (default: about 16 batches per worker, 8..256 each)."""
+
+
+class SpecOptions(TypedDict, total=False):
+    """What a calibration computes (see :class:`~nmpc_gap.calibration.spec.RunSpec`)."""
+
+    seed: int
+    """Root seed (default 0); environment ``i`` uses ``SeedSequence(seed).spawn(R)[i]``."""
+
+    states: str
+    """``"start"`` (default, the paper): problems at start poses; ``"closed_loop"``: at a
+    uniformly drawn step of a closed-loop episode."""
+
+    config: MPCConfig | None
+    """Controller settings other than ``N_p`` (default: the paper's)."""
+
+    scene_distribution: SceneDistribution | None
+    """Environment distribution (default: the paper's)."""
+
+    reference: ReferenceSettings | None
+    """How the reference optimum is searched (default: ``ReferenceSettings()``)."""
+
+    dense_check: float | DenseCheckSettings
+    """Share of environments whose reference is checked by a 200 000-point dense search
+    (default 0.1), or the full :class:`~nmpc_gap.calibration.spec.DenseCheckSettings`."""
+
+    closed_loop: ClosedLoopSettings | None
+    """Episode settings for ``states="closed_loop"`` (default ``ClosedLoopSettings()``)."""
+
+
+class CalibrationOptions(SpecOptions, ExecutionOptions, total=False):
+    """Every keyword option of :func:`~nmpc_gap.calibration.calibrate` and
+    :func:`~nmpc_gap.calibration.run_calibration`."""
+
+
+_REMOVED = {
+    "executor": "pass the executor as workers=...",
+    "scheduler": "pass workers=DaskExecutor(address) (nmpc_gap.calibration.executors)",
+}
+
+
+def split_options(options: dict[str, Any], caller: str, *, spec: bool = True
+                  ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(spec options, execution options)`` of ``options``; an unknown key raises TypeError.
+
+    With ``spec=False`` only :class:`ExecutionOptions` are accepted.
+    """
+    allowed = ExecutionOptions.__annotations__.keys()
+    if spec:
+        allowed = allowed | SpecOptions.__annotations__.keys()
+    for name in options:
+        if name not in allowed:
+            hint = f" ({_REMOVED[name]})" if name in _REMOVED else ""
+            raise TypeError(f"{caller}() got an unexpected keyword argument {name!r}{hint}")
+    execution = {k: v for k, v in options.items() if k in ExecutionOptions.__annotations__}
+    spec_options = {k: v for k, v in options.items() if k not in execution}
+    return spec_options, execution
