@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -75,14 +73,12 @@ def test_cli_errors_are_clear(tmp_path, capsys):
     assert "epsilon must be in (0, 1]" in capsys.readouterr().err
 
 
-def test_registration_is_cheap():
-    code = ("import sys; from nmpc_gap.commands.main import build_parser; build_parser(); "
-            "import nmpc_gap.calibration; "
-            "print(sorted(m for m in ('casadi', 'gymnasium', 'matplotlib', 'dask', "
-            "'distributed') if m in sys.modules))")
-    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True)
-    assert res.stdout.strip() == "[]"
+def test_registration_is_cheap(fresh_imports):
+    loaded = fresh_imports(
+        "from nmpc_gap.commands.main import build_parser; build_parser(); "
+        "import nmpc_gap.calibration",
+        ("casadi", "gymnasium", "matplotlib", "dask", "distributed"))
+    assert loaded == []
 
 
 def test_bench_quick_report_shape(monkeypatch):

@@ -6,7 +6,6 @@ import itertools
 import json
 import math
 import pathlib
-import subprocess
 import sys
 import types
 
@@ -223,17 +222,13 @@ def test_all_runs_available_targets_and_skips_missing(tmp_path, monkeypatch, cap
     assert "fake_missing" in capsys.readouterr().err
 
 
-def test_heavy_imports_are_lazy():
-    code = (
-        "import sys, nmpc_gap.commands.main, nmpc_gap.commands.reproduce, "
-        "nmpc_gap.experiments.tsp, "
+def test_heavy_imports_are_lazy(fresh_imports):
+    loaded = fresh_imports(
+        "import nmpc_gap.commands.main, nmpc_gap.commands.reproduce, nmpc_gap.experiments.tsp, "
         "nmpc_gap.experiments.benchmarks, nmpc_gap.experiments.subset; "
-        "nmpc_gap.commands.main.build_parser(); "
-        "print(sorted(m for m in ('matplotlib', 'tqdm') if m in sys.modules))"
-    )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True)
-    assert out.stdout.strip() == "[]"
+        "nmpc_gap.commands.main.build_parser()",
+        ("matplotlib", "tqdm"))
+    assert loaded == []
 
 
 # ----------------------------------------------------------------------------- helpers

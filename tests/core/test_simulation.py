@@ -6,8 +6,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -263,12 +261,9 @@ def test_cli_bad_arguments(capsys):
     assert "--gif-episode" in capsys.readouterr().err
 
 
-def test_imports_stay_light():
-    code = ("import sys, nmpc_gap.arena.episodes, nmpc_gap.arena.animation, "
-            "nmpc_gap.commands.main; "
-            "nmpc_gap.commands.main.build_parser(); "
-            "bad = [m for m in ('gymnasium', 'matplotlib') if m in sys.modules]; "
-            "print(','.join(bad))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True)
-    assert out.stdout.strip() == ""
+def test_imports_stay_light(fresh_imports):
+    loaded = fresh_imports(
+        "import nmpc_gap.arena.episodes, nmpc_gap.arena.animation, nmpc_gap.commands.main; "
+        "nmpc_gap.commands.main.build_parser()",
+        ("gymnasium", "matplotlib"))
+    assert loaded == []
