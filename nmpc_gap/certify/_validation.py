@@ -15,6 +15,7 @@ __all__ = [
     "check_positive_float",
     "check_nonnegative_float",
     "as_generator",
+    "real_array",
     "check_costs",
 ]
 
@@ -101,16 +102,42 @@ def as_generator(
 NAN_POLICIES = ("raise", "worst")
 
 
+def real_array(values: Any, name: str = "cost", *, returned: bool = True) -> np.ndarray:
+    """``values`` as a float array; complex or non-numeric values raise a TypeError naming ``name``.
+
+    ``np.asarray(x, dtype=float)`` only warns on complex input and drops the imaginary part, so
+    a complex-valued cost would be ranked by its real part alone. ``returned`` words the error
+    for a function's output ("cost returned complex values") or for an argument.
+    """
+    if type(values) is np.ndarray and values.dtype == np.float64:  # fast path for the hot loop
+        return values
+    arr = np.asarray(values)
+    what = f"{name} returned" if returned else f"{name} must be real numbers, got"
+    if arr.dtype.kind == "c":
+        raise TypeError(
+            f"{what} complex values (dtype {arr.dtype}); costs must be real-valued (take the "
+            "real part yourself only if the imaginary part is known to be zero)"
+        )
+    try:
+        return arr.astype(float, copy=False)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{what} values that are not real numbers (dtype {arr.dtype}): "
+                        f"{exc}") from None
+
+
 def check_costs(costs: Any, n: int, *, nan_policy: str = "raise", name: str = "cost") -> np.ndarray:
     """Validate what a vectorised cost returned for ``n`` inputs; return a float ``(n,)`` array.
 
-    ``nan_policy="raise"`` refuses NaN/inf with the count; ``"worst"`` replaces each of them by
-    the largest finite cost of the same call, so they are never the minimum and never create an
-    infinite variance.
+    Complex values are refused (:func:`real_array`). ``nan_policy="raise"`` refuses NaN/inf
+    with the count; ``"worst"`` replaces each NaN and ``+inf`` by the largest finite cost of the
+    same call, so they are never the minimum and never create an infinite variance. ``-inf``
+    always raises: it is the best possible cost, so making it the worst would call a sample
+    that beats every other one the worst (an optimistic certificate), and it cannot be ranked
+    among the finite costs either.
     """
     if nan_policy not in NAN_POLICIES:
         raise ValueError(f"nan_policy must be one of {NAN_POLICIES}, got {nan_policy!r}")
-    arr = np.asarray(costs, dtype=float)
+    arr = real_array(costs, name)
     if arr.shape != (n,):
         raise ValueError(
             f"{name} must return an array of shape ({n},) for {n} samples, got shape {arr.shape}"
@@ -120,10 +147,22 @@ def check_costs(costs: Any, n: int, *, nan_policy: str = "raise", name: str = "c
         return arr
     bad = ~np.isfinite(arr)
     if bad.any():
+        n_neg = int(np.count_nonzero(np.isneginf(arr)))
         if nan_policy == "raise":
+            hint = (
+                f"; {n_neg} of them -inf, which no nan_policy can rank: fix the cost"
+                if n_neg else "; fix the cost or pass nan_policy='worst' to treat them as "
+                "the worst cost"
+            )
             raise ValueError(
-                f"{name} returned {int(bad.sum())} non-finite value(s) (NaN or inf) out of {n}; "
-                "fix the cost or pass nan_policy='worst' to treat them as the worst cost"
+                f"{name} returned {int(bad.sum())} non-finite value(s) (NaN or inf) out of {n}"
+                + hint
+            )
+        if n_neg:
+            raise ValueError(
+                f"{name} returned -inf (the best possible value) for {n_neg} of {n} samples; "
+                "it cannot be ranked, and nan_policy='worst' replaces only NaN and +inf: fix "
+                "the cost (e.g. clip it to a finite lower bound)"
             )
         if bad.all():
             raise ValueError(

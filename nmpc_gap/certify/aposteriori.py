@@ -26,11 +26,12 @@ from nmpc_gap.certify._validation import (
     check_costs,
     check_positive_int,
     check_probability,
+    real_array,
 )
 from nmpc_gap.certify.binomial import clopper_pearson_upper
 from nmpc_gap.certify.percentile import CostFunction
 from nmpc_gap.certify.records import NOT_SERIALISED, SerializableCertificate
-from nmpc_gap.certify.spaces import Space
+from nmpc_gap.certify.spaces import Space, check_space
 
 __all__ = ["SolutionCertificate", "certify_solution", "percentile_lower_bound"]
 
@@ -59,7 +60,8 @@ class SolutionCertificate(SerializableCertificate):
     n_samples : int
         ``N`` fresh uniform samples.
     n_better : int
-        ``k``, samples strictly better than ``x``.
+        ``k``, samples strictly better than ``x`` (with ``nan_policy="worst"``, NaN samples
+        are counted here too).
     n_ties : int
         Samples with exactly ``J(x)`` (not counted as better; matters on discrete spaces).
     solution_cost : float
@@ -103,7 +105,7 @@ def certify_solution(
     x: Any,
     n_samples: int,
     *,
-    confidence: float,
+    confidence: float = 0.95,
     rng: int | np.random.Generator | None = None,
     nan_policy: str = "raise",
 ) -> SolutionCertificate:
@@ -114,16 +116,26 @@ def certify_solution(
     cost : callable
         Vectorised cost ``(n, dim) -> (n,)``.
     space : Space
-        Decision space; ``x`` must lie in it.
+        Decision space; ``x`` must lie in it. The samples are uniform on it: in volume for a
+        :class:`~nmpc_gap.Box` or :class:`~nmpc_gap.Annulus`, over the *distinct* elements
+        of a :class:`~nmpc_gap.Finite` set (duplicated rows are dropped, so they do not
+        weigh twice), so ``percentile`` refers to that law.
     x : array_like of shape (dim,)
         The candidate (from any solver). It must not have been chosen using these samples.
     n_samples : int
         ``N``.
-    confidence : float in (0, 1)
-        Confidence ``c`` of the certificate.
+    confidence : float in (0, 1), default 0.95
+        Confidence ``c`` of the certificate (the package's default level, as for
+        :func:`~nmpc_gap.estimate_p` and the extreme-value interval).
     rng : int, Generator or None
     nan_policy : {"raise", "worst"}
-        For the samples' costs; a non-finite ``J(x)`` always raises.
+        For the samples' costs; a non-finite ``J(x)`` always raises. ``"raise"`` refuses NaN and
+        infinite sample costs. ``"worst"`` keeps the certificate conservative: a ``+inf`` sample
+        is worse than ``x`` (not counted), while a NaN sample is counted as *strictly better*
+        than ``x``, because an undefined cost is no evidence that ``x`` beats that decision;
+        counting it as not better would certify a higher percentile than the data support.
+        A ``-inf`` sample (better than any ``x``, but not rankable) raises under either
+        policy.
 
     Returns
     -------
@@ -142,6 +154,7 @@ def certify_solution(
     """
     n = check_positive_int("n_samples", n_samples)
     conf = check_probability("confidence", confidence, high_open=True)
+    check_space(space)
     arr = np.asarray(x)
     if arr.ndim != 1 or arr.shape[0] != space.dim:
         raise ValueError(f"x must have shape ({space.dim},), got shape {arr.shape}")
@@ -150,9 +163,11 @@ def certify_solution(
     jx = check_costs(cost(arr[None, :]), 1, name="cost(x)")
     jx = float(jx[0])
     samples = space.sample(n, as_generator(rng))
-    costs = check_costs(cost(samples), n, nan_policy=nan_policy)
-    k = int(np.count_nonzero(costs < jx))
-    ties = int(np.count_nonzero(costs == jx))
+    raw = real_array(cost(samples))
+    check_costs(raw, n, nan_policy=nan_policy)  # shape, and refuses what the policy refuses
+    # on the raw costs: NaN counts as better (conservative), +inf is worse, -inf has raised
+    k = int(np.count_nonzero((raw < jx) | np.isnan(raw)))
+    ties = int(np.count_nonzero(raw == jx))
     return SolutionCertificate(
         percentile=percentile_lower_bound(k, n, conf),
         confidence=conf,

@@ -23,9 +23,21 @@ measured). The gap bound of a solution with cost ``J(s*)`` is ``J(s*) - lower``.
 Tail index: for a minimum with a non-degenerate Hessian, ``F(J* + t) ~ c t**(dim/2)``
 (``alpha = dim/2``, :func:`tail_index` ``"smooth"``); for a Lipschitz cost (e.g. a cone-shaped
 minimum as Ackley's) ``alpha = dim`` (``"conservative"``). A larger ``alpha`` gives a wider,
-safer interval. **The result is asymptotic**: with finitely many samples the ``k`` smallest
-costs may come from several basins (Rastrigin, Ackley, Levi), where the CDF rises faster than the
-assumed power law and the interval under-covers. Nothing here is distribution-free.
+safer interval, and an assumed ``alpha`` at least the true index keeps the coverage; a Lipschitz
+cost has ``F(J* + t) >= c t**dim`` (a ball of radius ``t / L`` lies below ``J* + t``), so
+``"conservative"`` is valid for every Lipschitz minimum, smooth or not, and it is the default of
+:func:`evt_bound_gap`. ``"smooth"`` on a cone-shaped minimum covers about half the time at a
+nominal 0.95.
+
+**The result is asymptotic** (the records say so: ``asymptotic: true`` in their JSON): with
+finitely many samples the ``k`` smallest costs may come from several basins (Rastrigin, Ackley,
+Levi), where the CDF rises faster than the assumed power law and the interval under-covers.
+Nothing here is distribution-free. The costs must have no atom at the sampled minimum: when the
+``k`` smallest costs tie (a plateau, a discrete decision space) the interval would have zero
+width, so :func:`minimum_interval` and :func:`evt_bound_gap` raise, and the vectorised
+:func:`minimum_lower_bounds` / :func:`evt_bound_gap_batch` return the only safe bound, ``-inf``
+(a gap bound of ``+inf``), for those rows. Partial ties (``eta_1 = eta_2 < eta_k``) are an atom
+too; the interval is then not supported either.
 """
 
 from __future__ import annotations
@@ -43,6 +55,7 @@ from nmpc_gap.certify._validation import (
     check_positive_float,
     check_positive_int,
     check_probability,
+    real_array,
 )
 from nmpc_gap.certify.percentile import (
     CostFunction,
@@ -51,13 +64,14 @@ from nmpc_gap.certify.percentile import (
     sample_rows,
 )
 from nmpc_gap.certify.records import SerializableCertificate
-from nmpc_gap.certify.spaces import Space
+from nmpc_gap.certify.spaces import Space, check_space
 
 __all__ = [
     "TAIL_INDEX_RULES",
     "tail_index",
     "evt_factor",
     "evt_confidence",
+    "AsymptoticRecord",
     "MinimumInterval",
     "minimum_interval",
     "minimum_lower_bounds",
@@ -121,22 +135,70 @@ def evt_confidence(k: int, alpha: float, factor: float) -> float:
     return float(-math.expm1((k - 1) * math.log1p(-v)))
 
 
-def minimum_lower_bounds(costs: Any, *, alpha: float, k: int = 10,
-                         confidence: float = 0.95) -> np.ndarray:
-    """Row-wise asymptotic lower confidence bounds on ``J*`` from costs ``(..., N)``."""
-    c = np.asarray(costs, dtype=float)
+def _smallest(costs: Any, k: Any) -> tuple[np.ndarray, int]:
+    """The ``k`` smallest of validated finite costs ``(..., N)``, sorted, and the checked ``k``."""
+    c = real_array(costs, "costs", returned=False)
     if c.ndim == 0 or c.shape[-1] < 2:
         raise ValueError(f"costs must have at least 2 values along the last axis, got {c.shape}")
     if not np.all(np.isfinite(c)):
         raise ValueError(f"costs contain {int((~np.isfinite(c)).sum())} non-finite value(s)")
     k = _check_k(k, c.shape[-1])
-    fac = evt_factor(k, alpha, confidence)
-    low = np.sort(np.partition(c, k - 1, axis=-1)[..., :k], axis=-1)
-    return low[..., 0] - fac * (low[..., -1] - low[..., 0])
+    return np.sort(np.partition(c, k - 1, axis=-1)[..., :k], axis=-1), k
+
+
+def _lower(eta: np.ndarray, factor: float) -> np.ndarray:
+    """``eta_1 - factor (eta_k - eta_1)``, and ``-inf`` where the ``k`` smallest tie."""
+    width = eta[..., -1] - eta[..., 0]
+    return np.where(width > 0, eta[..., 0] - factor * width, -np.inf)
+
+
+def _refuse_tie(eta: np.ndarray, n: int) -> None:
+    k = eta.shape[-1]
+    if eta[-1] == eta[0]:
+        raise ValueError(
+            f"the k={k} smallest of the {n} costs all equal {float(eta[0])!r} (a tie): the "
+            "extreme-value interval would have zero width and claim that this is the minimum. "
+            "The costs have an atom at the sampled minimum (a plateau or a discrete space), "
+            "which the interval's continuous-tail assumption excludes; draw more samples, use "
+            "a larger k, or a distribution-free bound (bound_gap, Theorem 2)"
+        )
+
+
+def minimum_lower_bounds(costs: Any, *, alpha: float, k: int = 10,
+                         confidence: float = 0.95) -> np.ndarray:
+    """Row-wise asymptotic lower confidence bounds on ``J*`` from costs ``(..., N)``.
+
+    A row whose ``k`` smallest costs tie gets ``-inf`` (no finite bound is supported; see the
+    module docstring).
+    """
+    eta, k = _smallest(costs, k)
+    return _lower(eta, evt_factor(k, alpha, confidence))
+
+
+class AsymptoticRecord(SerializableCertificate):
+    """Base of the extreme-value records: an ``asymptotic`` field that is always True.
+
+    The field puts ``"asymptotic": true`` in the JSON, so a reader of the file alone knows the
+    confidence is an asymptotic coverage, not a finite-sample guarantee. Files written before
+    the field existed load with it set; ``asymptotic=False`` is refused.
+    """
+
+    def __post_init__(self) -> None:
+        if self.asymptotic is not True:
+            raise ValueError(
+                f"asymptotic must be True (the extreme-value bound is only asymptotic), "
+                f"got {self.asymptotic!r}"
+            )
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Any:
+        if isinstance(data, dict) and "asymptotic" not in data:
+            data = {**data, "asymptotic": True}  # written before the field existed
+        return super().from_dict(data)
 
 
 @dataclass(frozen=True, eq=False)
-class MinimumInterval(SerializableCertificate):
+class MinimumInterval(AsymptoticRecord):
     """Asymptotic ``(confidence)`` interval ``lower <= J* <= upper`` (see module docstring).
 
     Attributes
@@ -151,6 +213,8 @@ class MinimumInterval(SerializableCertificate):
         Assumed tail index.
     k, n_samples : int
         Order statistics used and sample size ``N``.
+    asymptotic : bool
+        Always True: the coverage holds as ``N -> inf``, not for finite ``N``.
     """
 
     lower: float
@@ -160,10 +224,10 @@ class MinimumInterval(SerializableCertificate):
     alpha: float
     k: int
     n_samples: int
+    asymptotic: bool = True
 
     KIND: ClassVar[str] = "nmpc_gap.MinimumInterval"
     SCHEMA_VERSION: ClassVar[int] = 1
-    asymptotic: ClassVar[bool] = True
 
     def contains(self, value: float) -> bool:
         return bool(self.lower <= value <= self.upper)
@@ -183,21 +247,27 @@ def minimum_interval(costs: Any, *, alpha: float, k: int = 10,
         Number of smallest costs used.
     confidence : float in (0, 1)
         Asymptotic coverage ``1 - delta``.
+
+    Raises
+    ------
+    ValueError
+        Also when the ``k`` smallest costs tie (a zero-width interval; see the module
+        docstring).
     """
-    c = np.asarray(costs, dtype=float)
+    c = real_array(costs, "costs", returned=False)
     if c.ndim != 1:
         raise ValueError(f"costs must be 1-D, got shape {c.shape}")
     a = _check_alpha(alpha)
     conf = check_probability("confidence", confidence, high_open=True)
-    k = _check_k(k, c.shape[0])
-    low = float(minimum_lower_bounds(c, alpha=a, k=k, confidence=conf))
-    eta = np.sort(np.partition(c, k - 1)[:k])
+    eta, k = _smallest(c, k)
+    _refuse_tie(eta, c.shape[0])
+    low = float(_lower(eta, evt_factor(k, a, conf)))
     return MinimumInterval(lower=low, upper=float(eta[0]), kth_smallest=float(eta[-1]),
                            confidence=conf, alpha=a, k=k, n_samples=int(c.shape[0]))
 
 
 @dataclass(frozen=True, eq=False)
-class ExtremeValueGapCertificate(SerializableCertificate):
+class ExtremeValueGapCertificate(AsymptoticRecord):
     """Asymptotic bound ``J(s*) - J* <= bound`` with coverage ``-> confidence``.
 
     Attributes
@@ -218,6 +288,8 @@ class ExtremeValueGapCertificate(SerializableCertificate):
         Pooled sample size (``N_p`` + fresh samples).
     n_fresh_samples : int
         Fresh samples drawn in addition to ``I_1`` (0: no extra cost evaluations).
+    asymptotic : bool
+        Always True: the coverage holds as ``N -> inf``, not for finite ``N``.
     """
 
     bound: float
@@ -228,10 +300,10 @@ class ExtremeValueGapCertificate(SerializableCertificate):
     k: int
     n_samples: int
     n_fresh_samples: int
+    asymptotic: bool = True
 
     KIND: ClassVar[str] = "nmpc_gap.ExtremeValueGapCertificate"
     SCHEMA_VERSION: ClassVar[int] = 1
-    asymptotic: ClassVar[bool] = True
 
     def holds(self, true_gap: float) -> bool:
         """Whether the bound covers a known true gap (for validation)."""
@@ -244,7 +316,7 @@ def evt_bound_gap(
     result: PercentileResult,
     n_samples: int,
     *,
-    alpha: float | str = "smooth",
+    alpha: float | str = "conservative",
     k: int = 10,
     confidence: float = 0.95,
     rng: int | np.random.Generator | None = None,
@@ -258,15 +330,23 @@ def evt_bound_gap(
 
     Parameters
     ----------
-    alpha : float or {"smooth", "conservative"}
-        Tail index; ``"smooth"`` = ``dim/2``, ``"conservative"`` = ``dim`` (:func:`tail_index`).
+    alpha : float or {"conservative", "smooth"}
+        Tail index; ``"conservative"`` (default) = ``dim``, valid for any Lipschitz minimum;
+        ``"smooth"`` = ``dim/2``, only for a non-degenerate quadratic minimum
+        (:func:`tail_index`).
     k : int >= 2
         Smallest pooled costs used (default 10).
     confidence : float in (0, 1)
         Asymptotic coverage ``1 - delta``.
+
+    Raises
+    ------
+    ValueError
+        Also when the ``k`` smallest pooled costs tie (see the module docstring).
     """
     if not isinstance(result, PercentileResult):
         raise TypeError(f"result must be a PercentileResult, got {type(result).__name__}")
+    check_space(space)
     n_v = check_positive_int("n_samples", n_samples, minimum=0)
     a = _check_alpha(alpha, space.dim)
     conf = check_probability("confidence", confidence, high_open=True)
@@ -276,7 +356,9 @@ def evt_bound_gap(
         fresh = check_costs(cost(space.sample(n_v, as_generator(rng))), n_v,
                             nan_policy=nan_policy)
         pooled = np.concatenate([pooled, fresh])
-    low = float(minimum_lower_bounds(pooled, alpha=a, k=k, confidence=conf))
+    eta, k = _smallest(pooled, k)
+    _refuse_tie(eta, pooled.shape[0])
+    low = float(_lower(eta, evt_factor(k, a, conf)))
     return ExtremeValueGapCertificate(
         bound=result.cost - low, optimum_lower_bound=low, solution_cost=result.cost,
         confidence=conf, alpha=a, k=k, n_samples=int(pooled.shape[0]), n_fresh_samples=n_v,
@@ -289,7 +371,7 @@ def evt_bound_gap_batch(
     batch: PercentileBatch,
     n_samples: int,
     *,
-    alpha: float | str = "smooth",
+    alpha: float | str = "conservative",
     k: int = 10,
     confidence: float = 0.95,
     rng: int | np.random.Generator | None = None,
@@ -298,16 +380,19 @@ def evt_bound_gap_batch(
 ) -> np.ndarray:
     """:func:`evt_bound_gap` for every trial of ``batch``; returns the bounds ``(T,)``.
 
+    A trial whose ``k`` smallest pooled costs tie gets the bound ``+inf`` instead of an error.
+
     ``fresh_costs`` (``(T, n_samples)``) reuses already evaluated fresh uniform costs (e.g. to
     compare several ``alpha`` on the same draws) instead of sampling.
     """
     if not isinstance(batch, PercentileBatch):
         raise TypeError(f"batch must be a PercentileBatch, got {type(batch).__name__}")
+    check_space(space)
     n_v = check_positive_int("n_samples", n_samples, minimum=0)
     a = _check_alpha(alpha, space.dim)
     t = batch.n_trials
     if fresh_costs is not None:
-        fresh = np.asarray(fresh_costs, dtype=float)
+        fresh = real_array(fresh_costs, "fresh_costs", returned=False)
         if fresh.shape != (t, n_v):
             raise ValueError(f"fresh_costs must have shape ({t}, {n_v}), got {fresh.shape}")
     elif n_v:

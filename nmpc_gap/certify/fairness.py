@@ -28,7 +28,7 @@ from nmpc_gap.certify._validation import as_generator, check_positive_int, check
 from nmpc_gap.certify.binomial import clopper_pearson_lower
 from nmpc_gap.certify.percentile import CostFunction, PercentileBatch, PercentileResult, sample_rows
 from nmpc_gap.certify.records import SerializableCertificate
-from nmpc_gap.certify.spaces import Space
+from nmpc_gap.certify.spaces import Space, check_space
 from nmpc_gap.certify.subsets import (
     check_gap,
     check_subset,
@@ -207,6 +207,7 @@ def estimate_p(
     if not isinstance(result, PercentileResult):
         raise TypeError(f"result must be a PercentileResult, got {type(result).__name__}")
     subset, conf, n = _check_estimate_args(subset, subset_rule, confidence, n_samples)
+    check_space(space)
     gap = check_gap(result.cost, reference_value)
     g = as_generator(rng)
     d = subset_costs(result.costs, subset, subset_rule, g)
@@ -255,6 +256,7 @@ def estimate_p_batch(
     if not isinstance(batch, PercentileBatch):
         raise TypeError(f"batch must be a PercentileBatch, got {type(batch).__name__}")
     subset, conf, n = _check_estimate_args(subset, subset_rule, confidence, n_samples)
+    check_space(space)
     gaps = np.array([check_gap(c, reference_value) for c in batch.cost])
     g = as_generator(rng)
     t = batch.n_trials

@@ -26,6 +26,7 @@ from nmpc_gap.certify._validation import (
     check_costs,
     check_positive_int,
     check_probability,
+    real_array,
 )
 from nmpc_gap.certify.fairness import estimate_from_subset
 from nmpc_gap.certify.percentile import (
@@ -42,7 +43,7 @@ from nmpc_gap.certify.records import (
     trusted,
 )
 from nmpc_gap.certify.sample_size import confidence_unchecked
-from nmpc_gap.certify.spaces import Space
+from nmpc_gap.certify.spaces import Space, check_space
 from nmpc_gap.certify.subsets import (
     check_gap,
     check_subset,
@@ -74,7 +75,7 @@ def _checked_extremes(raw: Any, n: int, nan_policy: str) -> tuple[np.ndarray, fl
     extremes prove every cost finite; only otherwise does :func:`check_costs` scan (raise or
     replace by the worst cost).
     """
-    arr = np.asarray(raw, dtype=float)
+    arr = real_array(raw)
     if arr.shape == (n,):
         lo = float(_MIN(arr))
         hi = float(_MAX(arr))
@@ -306,6 +307,8 @@ def bound_gap(
         Assumed lower bound on ``p`` (eq. min_prob); the paper uses 0.01.
     rng : int, Generator or None
     nan_policy : {"raise", "worst"}
+        NaN/inf verification costs: raise, or treat NaN and ``+inf`` as the worst cost of the
+        call (``-inf`` always raises).
     reference_value : float, optional
         A known optimum ``J*`` (calibration, TSP enumeration, benchmark function). When given,
         ``p`` (eq. min_prob) for this run's ``D`` is estimated on ``fairness_samples`` held-out
@@ -329,6 +332,7 @@ def bound_gap(
         raise TypeError(f"result must be a PercentileResult, got {type(result).__name__}")
     fair = _check_fairness_args(result, reference_value, fairness_samples, fairness_confidence,
                                 n_v)
+    check_space(space)
     g = as_generator(rng)
     d, d_min, d_max = subset_extremes(result.costs, subset, subset_rule, g)
     samples = space.sample(n_v, g)
@@ -391,10 +395,11 @@ def certified_minimize(
     n_p = check_positive_int("n_samples", n_samples)
     subset, epsilon, n_v = _check_common(subset, subset_rule, epsilon, n_verify, nan_policy,
                                          "n_verify")
+    check_space(space)
     g = as_generator(rng)
     drawn = space.sample(n_p + n_v, g)
     samples = drawn[:n_p]
-    costs = np.asarray(cost(samples), dtype=float)
+    costs = real_array(cost(samples))
     if subset_rule == "best" and costs.shape == (n_p,):
         # the sort that picks D also proves the costs finite (NaN sorts last, -inf first)
         ordered = np.sort(costs)
@@ -428,6 +433,9 @@ def bound_gap_batch(
     """:func:`bound_gap` for every trial of a :class:`PercentileBatch`, with one cost call."""
     subset, epsilon, n_v = _check_common(subset, subset_rule, epsilon, n_samples,
                                          nan_policy)
+    if not isinstance(batch, PercentileBatch):
+        raise TypeError(f"batch must be a PercentileBatch, got {type(batch).__name__}")
+    check_space(space)
     g = as_generator(rng)
     t = batch.n_trials
     d = subset_unsorted(batch.costs, subset, subset_rule, g)

@@ -14,9 +14,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from nmpc_gap.certify import sample_size
-from nmpc_gap.certify._validation import as_generator, check_costs, check_positive_int
+from nmpc_gap.certify._validation import (
+    as_generator,
+    check_costs,
+    check_positive_int,
+    real_array,
+)
 from nmpc_gap.certify.records import trusted
-from nmpc_gap.certify.spaces import Space
+from nmpc_gap.certify.spaces import Space, check_space
 
 __all__ = [
     "CostFunction",
@@ -115,7 +120,7 @@ def select_best(costs: np.ndarray, samples: np.ndarray, tie_break: CostFunction 
     if tie_break is not None:
         tied = np.flatnonzero(costs == costs[i])
         if tied.size > 1:
-            scores = np.asarray(tie_break(samples[tied]), dtype=float)
+            scores = real_array(tie_break(samples[tied]), "tie_break")
             if scores.shape != tied.shape:
                 raise ValueError(
                     f"tie_break must return shape {tied.shape}, got shape {scores.shape}"
@@ -159,8 +164,9 @@ def percentile_minimize(
     rng : int, Generator or None
         Source of randomness.
     nan_policy : {"raise", "worst"}
-        What to do with NaN/inf costs: raise (default, saying how many) or treat them as the
-        worst cost of the call.
+        What to do with NaN/inf costs: raise (default, saying how many) or treat NaN and
+        ``+inf`` as the worst cost of the call. ``-inf`` (the best possible cost, which cannot
+        be ranked) always raises.
     tie_break : callable, optional
         Vectorised score used only among samples whose cost equals the minimum exactly; the
         lowest score wins (e.g. distance to a goal centre on a cost plateau). Default: the first
@@ -180,6 +186,7 @@ def percentile_minimize(
     0.99
     """
     n = check_positive_int("n_samples", n_samples)
+    check_space(space)
     samples = space.sample(n, as_generator(rng))
     costs = check_costs(cost(samples), n, nan_policy=nan_policy)
     return result_from_costs(samples, costs, tie_break)
@@ -222,6 +229,7 @@ def percentile_minimize_batch(
     """
     n = check_positive_int("n_samples", n_samples)
     t = check_positive_int("n_trials", n_trials)
+    check_space(space)
     flat, costs = sample_rows(cost, space, t, n, as_generator(rng), nan_policy)
     samples = flat.reshape(t, n, -1)
     index = np.argmin(costs, axis=1)

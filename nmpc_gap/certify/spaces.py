@@ -9,6 +9,7 @@ discrete ones (:class:`Permutations`, :class:`Finite`).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any, Protocol, runtime_checkable
 
@@ -21,7 +22,7 @@ from nmpc_gap.certify._validation import (
     check_positive_int,
 )
 
-__all__ = ["Space", "Box", "Annulus", "Permutations", "Finite"]
+__all__ = ["Space", "Box", "Annulus", "Permutations", "Finite", "check_space"]
 
 
 @runtime_checkable
@@ -34,6 +35,47 @@ class Space(Protocol):
     def sample(self, n: int, rng: Any = None) -> np.ndarray: ...
 
     def contains(self, x: Any) -> np.ndarray: ...
+
+
+_CHECKED_TYPES: set[type] = set()
+"""Types already seen to have ``dim``, ``sample`` and ``contains`` (filled by check_space)."""
+
+
+def check_space(space: Any, name: str = "space") -> Any:
+    """Return ``space`` if it is a decision space (:class:`Space`), else raise a TypeError.
+
+    A structural check (``dim``, ``sample``, ``contains``), cached per type: ``isinstance`` on
+    the runtime-checkable protocol costs ~20 us, too much for the percentile hot path.
+    """
+    cls = type(space)
+    if cls in _CHECKED_TYPES:
+        return space
+    if (
+        isinstance(space, type)
+        or not hasattr(space, "dim")
+        or not callable(getattr(space, "sample", None))
+        or not callable(getattr(space, "contains", None))
+    ):
+        raise TypeError(
+            f"{name} must be a Space (Box, Annulus, Permutations, Finite), got {space!r:.80}"
+        )
+    _CHECKED_TYPES.add(cls)
+    return space
+
+
+def _float_vector(name: str, value: Any) -> np.ndarray:
+    """``value`` as a 1-D float array, or a TypeError naming ``name``."""
+    try:
+        arr = np.asarray(value)
+        kind = arr.dtype.kind
+        if kind not in "biuf" and not (
+            kind == "O" and all(isinstance(v, numbers.Real) for v in arr.flat)
+        ):
+            raise TypeError(kind)
+        arr = arr.astype(float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be an array of real numbers, got {value!r:.80}") from None
+    return np.atleast_1d(arr)
 
 
 def _as_rows(x: Any, dim: int, name: str = "x") -> np.ndarray:
@@ -59,11 +101,15 @@ class Box:
     high: np.ndarray
 
     def __init__(self, low: Any, high: Any) -> None:
-        lo = np.atleast_1d(np.asarray(low, dtype=float))
-        hi = np.atleast_1d(np.asarray(high, dtype=float))
+        lo = _float_vector("low", low)
+        hi = _float_vector("high", high)
         if lo.ndim != 1 or hi.shape != lo.shape:
             raise ValueError(
                 f"low and high must be 1-D of the same shape, got {lo.shape} and {hi.shape}"
+            )
+        if lo.size == 0:
+            raise ValueError(
+                f"low and high must have at least one coordinate, got the empty shape {lo.shape}"
             )
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
             raise ValueError(f"low and high must be finite, got low={lo}, high={hi}")
@@ -129,7 +175,7 @@ class Annulus:
     bounds: tuple[np.ndarray, np.ndarray] | None = field(default=None)
 
     def __init__(self, center: Any, r_min: float, r_max: float, bounds: Any = None) -> None:
-        c = np.asarray(center, dtype=float).reshape(-1)
+        c = _float_vector("center", center).reshape(-1)
         if c.shape != (2,) or not np.all(np.isfinite(c)):
             raise ValueError(f"center must be a finite point of shape (2,), got {center!r}")
         r_min = check_nonnegative_float("r_min", r_min)
@@ -139,6 +185,9 @@ class Annulus:
         c.setflags(write=False)
         b = None
         if bounds is not None:
+            if isinstance(bounds, (str, bytes)) or not hasattr(bounds, "__len__") or len(
+                    bounds) != 2:
+                raise TypeError(f"bounds must be a pair (low, high), got {bounds!r:.80}")
             box = Box(bounds[0], bounds[1])
             if box.dim != 2:
                 raise ValueError(f"bounds must be 2-D, got dimension {box.dim}")
@@ -316,10 +365,16 @@ class Permutations:
 class Finite:
     """A finite set of decisions, sampled uniformly with replacement.
 
+    The law is uniform over the *distinct* elements, as ``U[S]`` over a finite ``S`` means
+    (Assumption boundedness: "a finite number of elements"): repeated rows of ``values`` are
+    dropped (the first occurrence is kept, in order), so a duplicated value does not get twice
+    the weight. ``size`` and ``values`` are the distinct elements.
+
     Parameters
     ----------
     values : array_like of shape (m,) or (m, dim)
-        The elements; a 1-D array is a set of scalars (``dim = 1``).
+        The elements; a 1-D array is a set of scalars (``dim = 1``). Numeric values must be
+        finite.
     """
 
     values: np.ndarray
@@ -328,11 +383,16 @@ class Finite:
         v = np.asarray(values)
         if v.ndim == 1:
             v = v[:, None]
-        if v.ndim != 2 or v.shape[0] == 0:
+        if v.ndim != 2 or v.shape[0] == 0 or v.shape[1] == 0:
             raise ValueError(
                 f"values must be a non-empty (m,) or (m, dim) array, got shape {v.shape}"
             )
-        v = v.copy()
+        if v.dtype.kind in "fc" and not np.all(np.isfinite(v)):
+            raise ValueError(
+                f"values must be finite, got {int(np.count_nonzero(~np.isfinite(v)))} "
+                "non-finite entries (NaN or inf)"
+            )
+        v = _distinct_rows(v).copy()
         v.setflags(write=False)
         object.__setattr__(self, "values", v)
 
@@ -342,6 +402,7 @@ class Finite:
 
     @property
     def size(self) -> int:
+        """Number of distinct elements."""
         return int(self.values.shape[0])
 
     def sample(self, n: int, rng: Any = None) -> np.ndarray:
@@ -355,3 +416,15 @@ class Finite:
 
     def __repr__(self) -> str:
         return f"Finite(<{self.size} values of dim {self.dim}>)"
+
+
+def _distinct_rows(v: np.ndarray) -> np.ndarray:
+    """The distinct rows of ``v`` in first-seen order (``==`` equality, so ``-0.0 == 0.0``)."""
+    if v.dtype.kind != "O":
+        _, first = np.unique(v, axis=0, return_index=True)
+        return v[np.sort(first)]
+    keep: list[int] = []
+    for i in range(v.shape[0]):
+        if not any(np.array_equal(v[i], v[j]) for j in keep):
+            keep.append(i)
+    return v[keep]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from nmpc_gap.certify._validation import check_positive_int, check_probability
 from nmpc_gap.certify.sample_size import confidence, epsilon_for, samples_needed
 
 
@@ -27,7 +28,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _check(args: argparse.Namespace) -> None:
+    """Validate the flags, naming each one (``--epsilon must be in (0, 1], got 1.5``)."""
+    if args.epsilon is not None:
+        check_probability("--epsilon", args.epsilon)
+    if args.confidence is not None:
+        check_probability("--confidence", args.confidence, high_open=True)
+    check_positive_int("--rank", args.rank)
+    if args.samples is not None:
+        check_positive_int("--samples", args.samples)
+        if args.rank > args.samples:
+            raise ValueError(f"--rank must be <= --samples, got --rank {args.rank} with "
+                             f"--samples {args.samples}")
+
+
 def run(args: argparse.Namespace) -> int:
+    """Print the sample size (closed form, at once for any epsilon) or what N samples give."""
+    _check(args)
     r = args.rank
     if args.samples is None:
         if args.epsilon is None or args.confidence is None:

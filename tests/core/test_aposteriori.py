@@ -105,3 +105,69 @@ def test_round_trip_and_errors():
     with pytest.raises(ValueError, match="non-finite"):
         certify_solution(lambda X: np.full(len(X), np.nan), space, [0.5, 0.5], 10,
                          confidence=0.9)
+
+
+def _minus_inf_below(X):
+    """The issue's cost: x_0 on [0, 1], -inf on x_0 < 0.2 (half the space beats x_0 = 0.5)."""
+    x = np.asarray(X, dtype=float)[:, 0]
+    return np.where(x < 0.2, -np.inf, x)
+
+
+def _nan_below(X):
+    x = np.asarray(X, dtype=float)[:, 0]
+    return np.where(x < 0.2, np.nan, x)
+
+
+def test_minus_inf_samples_are_refused_not_counted_as_worse():
+    """-inf was made the worst cost: epsilon <= 0.30 was certified where 0.5 is better."""
+    for policy in ("worst", "raise"):
+        with pytest.raises(ValueError, match="-inf"):
+            certify_solution(_minus_inf_below, Box([0], [1]), [0.5], 200, rng=0,
+                             nan_policy=policy)
+
+
+def test_nan_samples_count_as_better(coverage_check):
+    """NaN on x_0 < 0.2, candidate 0.5: counting NaN as not better certified about 0.3."""
+    space = Box([0], [1])
+    g = np.random.default_rng(7)
+    trials = 400
+    certs = [certify_solution(_nan_below, space, [0.5], 100, rng=g, nan_policy="worst")
+             for _ in range(trials)]
+    assert coverage_check(sum(c.epsilon >= 0.5 for c in certs), trials, 0.95)
+    assert np.mean([c.fraction_better for c in certs]) == pytest.approx(0.5, abs=0.02)
+    with pytest.raises(ValueError, match="non-finite"):
+        certify_solution(_nan_below, space, [0.5], 100, rng=0)
+
+
+def test_plus_inf_samples_are_worse_and_counted_exactly():
+    def inf_above(X):
+        x = np.asarray(X, dtype=float)[:, 0]
+        return np.where(x > 0.8, np.inf, np.where(x < 0.1, np.nan, x))
+
+    cert = certify_solution(inf_above, Box([0], [1]), [0.5], 300, rng=3, nan_policy="worst")
+    drawn = Box([0], [1]).sample(300, np.random.default_rng(3))[:, 0]  # the same draw
+    assert cert.n_better == int(np.sum(drawn < 0.5))  # NaN (x < 0.1) better, +inf not
+    assert cert.n_ties == 0
+
+
+def test_default_confidence_is_095():
+    cert = certify_solution(first_coordinate, Box([0], [1]), [0.1], 100, rng=0)
+    assert cert.confidence == 0.95
+    assert cert.percentile == pytest.approx(percentile_lower_bound(cert.n_better, 100, 0.95))
+
+
+def test_a_duplicated_finite_value_does_not_weigh_twice(coverage_check):
+    """{0, 1, 2, 3} with 3 listed four times: 3 of the 4 values beat 3 (the rows said 3/7)."""
+    space = Finite([0, 1, 2, 3, 3, 3, 3])
+    g = np.random.default_rng(5)
+    certs = [certify_solution(first_coordinate, space, [3], 80, rng=g) for _ in range(400)]
+    assert coverage_check(sum(c.epsilon >= 0.75 for c in certs), 400, 0.95)
+    assert np.mean([c.fraction_better for c in certs]) == pytest.approx(0.75, abs=0.02)
+
+
+def test_complex_cost_is_refused():
+    with pytest.raises(TypeError, match=r"cost\(x\) returned complex values"):
+        certify_solution(lambda X: X[:, 0] + 0j, Box([0], [1]), [0.5], 10, rng=0)
+    calls = iter([np.zeros(1), np.zeros(10) + 1j])
+    with pytest.raises(TypeError, match="cost returned complex values"):
+        certify_solution(lambda X: next(calls), Box([0], [1]), [0.5], 10, rng=0)

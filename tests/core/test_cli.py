@@ -23,6 +23,35 @@ def test_plan_bad_input_exit_code(capsys):
     assert main(["plan"]) == 2
 
 
+def test_plan_tiny_epsilon_answers_at_once():
+    """``plan --epsilon 1e-50`` never returned (one-sample steps from the closed form)."""
+    try:
+        out = subprocess.run(
+            [sys.executable, "-m", "nmpc_gap", "plan", "--epsilon", "1e-50", "--confidence",
+             "0.99"], capture_output=True, text=True, timeout=60)
+    except subprocess.TimeoutExpired:
+        pytest.fail("nmpc-gap plan --epsilon 1e-50 did not answer within 60 s")
+    assert out.returncode == 0, out.stderr
+    assert "samples needed: 460517018598809" in out.stdout  # 4.6e50, all 51 digits
+    assert "achieved confidence=0.990000" in out.stdout
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--samples", "0", "--epsilon", "0.1"], "--samples must be >= 1, got 0"),
+        (["--epsilon", "0.1", "--confidence", "0.9", "--rank", "0"], "--rank must be >= 1, got 0"),
+        (["--samples", "3", "--rank", "5", "--epsilon", "0.1"],
+         "--rank must be <= --samples, got --rank 5 with --samples 3"),
+        (["--epsilon", "0.1", "--confidence", "1.0"], "--confidence must be in (0, 1), got 1.0"),
+        (["--epsilon", "nan", "--confidence", "0.9"], "--epsilon must be in (0, 1], got nan"),
+    ],
+)
+def test_plan_names_the_bad_flag(argv, message, capsys):
+    assert main(["plan", *argv]) == 2
+    assert message in capsys.readouterr().err
+
+
 def test_no_command_prints_help(capsys):
     assert main([]) == 2
     assert "COMMAND" in capsys.readouterr().out

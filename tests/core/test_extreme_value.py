@@ -136,3 +136,85 @@ def test_round_trip_and_errors():
         minimum_interval(np.array([0.0, np.inf, 1.0]), alpha=1.0, k=2)
     with pytest.raises(ValueError, match="confidence must be in"):
         evt_factor(10, 1.0, 1.0)
+
+
+def _binomial_floor(trials: int, nominal: float, alpha: float = 1e-3) -> float:
+    """Smallest coverage fraction a correct ``nominal`` claim shows with probability 1 - alpha."""
+    from scipy import stats
+
+    return float(stats.binom.ppf(alpha, trials, nominal)) / trials
+
+
+def _cone_1d(X):
+    return np.abs(np.asarray(X, dtype=float)[:, 0] - 0.3)
+
+
+def test_default_alpha_covers_a_cone_shaped_minimum():
+    """|x - 0.3| on [-1, 1]: the old default (smooth, alpha = dim/2) covered about half the
+    time at a nominal 0.95; the default is now the conservative alpha = dim."""
+    space = Box([-1], [1])
+    g = np.random.default_rng(2024)
+    runs = 400
+    hits = 0
+    for _ in range(runs):
+        res = percentile_minimize(_cone_1d, space, 300, rng=g)
+        cert = evt_bound_gap(_cone_1d, space, res, 300, rng=g)
+        hits += cert.holds(res.cost)  # J* = 0, so the true gap is the solution's cost
+    assert cert.alpha == 1.0
+    # 0.95 minus the binomial tolerance (0.9125 for 400 runs); alpha = dim/2 gave 223 of 400
+    assert hits / runs >= _binomial_floor(runs, 0.95)
+
+
+def test_batch_default_alpha_covers_a_2d_cone():
+    space = Box([-1, -1], [1, 1])
+    batch = percentile_minimize_batch(_cone, space, 300, 400, rng=5)
+    bounds = evt_bound_gap_batch(_cone, space, batch, 300, rng=6)
+    assert np.mean(bounds >= batch.cost) >= _binomial_floor(400, 0.95)
+
+
+def _plateau(X):
+    """0.5 everywhere but a narrow dip to 0 (mass 0.001): the k smallest costs often tie."""
+    x = np.asarray(X, dtype=float)[:, 0]
+    return np.where(np.abs(x) < 0.001, np.abs(x), 0.5)
+
+
+def test_ties_among_the_smallest_costs_give_no_zero_width_interval():
+    """157 of 500 runs gave a bound of 0 while the true gap was 0.5."""
+    space = Box([-1], [1])
+    res = percentile_minimize(_plateau, space, 300, rng=2)
+    assert res.cost == 0.5  # the dip was missed: the true gap is 0.5
+    with pytest.raises(ValueError, match=r"k=10 smallest of the 600 costs all equal 0\.5 \(a "
+                       r"tie\).*more samples, use a larger k"):
+        evt_bound_gap(_plateau, space, res, 300, rng=3)  # these 300 miss the dip too
+    with pytest.raises(ValueError, match="zero width"):
+        minimum_interval(res.costs, alpha=1.0)
+    batch = percentile_minimize_batch(_plateau, space, 300, 500, rng=3)
+    fresh = _plateau(space.sample(300 * 500, np.random.default_rng(4))).reshape(500, 300)
+    bounds = evt_bound_gap_batch(_plateau, space, batch, 300, fresh_costs=fresh)
+    tied = (batch.cost == 0.5) & (fresh.min(axis=1) == 0.5)  # no sample in the dip
+    assert tied.sum() > 100 and np.all(bounds[tied] == np.inf)  # never 0, never a claim
+    assert np.all(np.isfinite(bounds[~tied])) and np.all(bounds > 0)
+    assert np.all(minimum_lower_bounds(np.full((2, 20), 3.0), alpha=1.0) == -np.inf)
+
+
+def test_json_says_asymptotic():
+    iv = minimum_interval(np.arange(20.0), alpha=1.0, k=5)
+    f = get_benchmark("beale")
+    res = percentile_minimize(f, f.space, 100, rng=0)
+    cert = evt_bound_gap(f, f.space, res, 50, rng=1)
+    for rec, cls in ((iv, MinimumInterval), (cert, ExtremeValueGapCertificate)):
+        data = rec.to_dict()
+        assert data["asymptotic"] is True and '"asymptotic": true' in rec.to_json()
+        old = {k: v for k, v in data.items() if k != "asymptotic"}  # written before the field
+        assert cls.from_dict(old).to_dict() == data
+        with pytest.raises(ValueError, match="asymptotic must be True"):
+            cls.from_dict({**data, "asymptotic": False})
+
+
+def test_complex_costs_are_refused():
+    with pytest.raises(TypeError, match="costs must be real numbers, got complex values"):
+        minimum_interval(np.arange(20.0) + 0j, alpha=1.0)
+    f = get_benchmark("beale")
+    res = percentile_minimize(f, f.space, 100, rng=0)
+    with pytest.raises(TypeError, match="cost returned complex values"):
+        evt_bound_gap(lambda X: f(X) + 1j, f.space, res, 50, rng=1)

@@ -7,6 +7,7 @@ from nmpc_gap import (
     GapCertificate,
     bound_gap,
     bound_gap_batch,
+    certified_minimize,
     percentile_minimize,
     percentile_minimize_batch,
 )
@@ -249,3 +250,23 @@ def test_certified_minimize_errors_and_nan_policy():
     res, cert = certified_minimize(holes, f.space, 50, 60, rng=0, nan_policy="worst")
     assert np.isfinite(res.costs).all() and np.isfinite(cert.values).all()
     assert res.cost == res.costs.min() and cert.bound == cert.variances.max()
+
+
+def test_minus_inf_and_complex_costs_are_refused():
+    f = get_benchmark("beale")
+    res = percentile_minimize(f, f.space, 50, rng=0)
+
+    def best_holes(X):
+        out = f(X)
+        out[::10] = -np.inf
+        return out
+
+    for call in (lambda: bound_gap(best_holes, f.space, res, 50, rng=1, nan_policy="worst"),
+                 lambda: certified_minimize(best_holes, f.space, 50, 50, rng=1,
+                                            nan_policy="worst")):
+        with pytest.raises(ValueError, match=r"cost returned -inf \(the best possible value\)"):
+            call()
+    with pytest.raises(TypeError, match="cost returned complex values"):
+        bound_gap(lambda X: f(X) + 0j, f.space, res, 50, rng=1)
+    with pytest.raises(TypeError, match="cost returned complex values"):
+        certified_minimize(lambda X: f(X) + 1j, f.space, 50, 50, rng=1)

@@ -83,3 +83,53 @@ def test_cost_shape_and_nan_errors():
         percentile_minimize(lambda X: X[:, 0], space, 10, rng=0, nan_policy="ignore")
     with pytest.raises(TypeError, match="n_samples must be an integer, got 10.0"):
         percentile_minimize(lambda X: X[:, 0], space, 10.0, rng=0)
+
+
+def _minus_inf_below(X):
+    """The issue's cost: x on [0, 1], but -inf (the best possible value) on x < 0.2."""
+    x = np.asarray(X, dtype=float)[:, 0]
+    return np.where(x < 0.2, -np.inf, x)
+
+
+def test_worst_policy_refuses_minus_inf():
+    """-inf used to become the worst cost: the 99th percentile was claimed while 20 % of the
+    space was better."""
+    space = Box([0], [1])
+    with pytest.raises(ValueError, match=r"cost returned -inf \(the best possible value\) for "
+                       r"\d+ of 459 samples; it cannot be ranked"):
+        percentile_minimize(_minus_inf_below, space, 459, rng=0, nan_policy="worst")
+    with pytest.raises(ValueError, match="-inf, which no nan_policy can rank"):
+        percentile_minimize(_minus_inf_below, space, 459, rng=0)
+    with pytest.raises(ValueError, match="cannot be ranked"):
+        percentile_minimize_batch(_minus_inf_below, space, 50, 4, rng=0, nan_policy="worst")
+
+
+def test_worst_policy_still_maps_nan_and_plus_inf_to_the_worst():
+    space = Box([0], [1])
+
+    def holes(X):
+        x = X[:, 0]
+        return np.where(x > 0.7, np.inf, np.where(x > 0.5, np.nan, x))
+
+    res = percentile_minimize(holes, space, 200, rng=1, nan_policy="worst")
+    finite = res.samples[:, 0] <= 0.5
+    assert np.all(res.costs[~finite] == res.samples[finite, 0].max())
+    assert res.x[0] == res.samples[:, 0].min()
+
+
+@pytest.mark.parametrize("where", ["cost", "tie_break"])
+def test_complex_costs_are_refused(where):
+    """numpy only warned (ComplexWarning) and ranked by the real part."""
+    space = Finite([[0.0], [1.0], [2.0]])
+    real = lambda X: np.zeros(len(X))  # noqa: E731
+    cplx = lambda X: X[:, 0] + 1j  # noqa: E731
+    cost, tie = (cplx, None) if where == "cost" else (real, cplx)
+    with pytest.raises(TypeError, match=f"{where} returned complex values"):
+        percentile_minimize(cost, space, 20, rng=0, tie_break=tie)
+
+
+def test_complex_costs_are_refused_in_the_batch():
+    with pytest.raises(TypeError, match="cost returned complex values"):
+        percentile_minimize_batch(lambda X: X[:, 0] * (1 + 0j), Box([0], [1]), 5, 3, rng=0)
+    with pytest.raises(TypeError, match="cost returned values that are not real numbers"):
+        percentile_minimize(lambda X: np.array(["a"] * len(X)), Box([0], [1]), 5, rng=0)

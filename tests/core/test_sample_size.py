@@ -72,3 +72,90 @@ def test_bad_input_names_parameter(call, message):
         (ValueError, TypeError), match=message.replace("(", r"\(").replace(")", r"\)")
     ):
         call()
+
+
+def _answers_at_once(statement: str, timeout: float = 60.0) -> str:
+    """Run ``statement`` in a fresh interpreter; a hang fails the test instead of the suite."""
+    import subprocess
+    import sys
+
+    try:
+        out = subprocess.run([sys.executable, "-c", statement], capture_output=True, text=True,
+                             timeout=timeout)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"no answer within {timeout} s: {statement}")
+    assert out.returncode == 0, out.stderr
+    return out.stdout.strip()
+
+
+def _exact_minimum(epsilon: float, conf: float) -> int:
+    """ceil(log(1 - conf) / log(1 - epsilon)) for the floats given, to 60 digits (decimal)."""
+    from decimal import Decimal, localcontext
+
+    with localcontext() as ctx:
+        ctx.prec = 60
+        e = Decimal(epsilon)
+        log_e = -(e + e**2 / 2 + e**3 / 3 + e**4 / 4) if epsilon < 1e-10 else (1 - e).ln()
+        log_c = (1 - Decimal(conf)).ln()
+        return int((log_c / log_e).to_integral_value(rounding="ROUND_CEILING"))
+
+
+@pytest.mark.parametrize("epsilon", [1e-300, 1e-50, 1e-20, 1e-16, 5e-324])
+def test_tiny_epsilon_answers_at_once_with_the_closed_form(epsilon):
+    """Stepping by one sample from the closed form never ended once float(n - 1) == float(n)."""
+    n = int(_answers_at_once(
+        f"from nmpc_gap import samples_needed; print(samples_needed({epsilon!r}, 0.99))"))
+    exact = _exact_minimum(epsilon, 0.99)
+    assert n >= exact  # never fewer samples than the exact minimum
+    assert (n - exact) / exact < 1e-14  # and only a rounding margin more
+    assert confidence(n, epsilon) >= 0.99 - 1e-15
+
+
+def test_samples_needed_returns_an_int_of_any_size():
+    n = samples_needed(1e-300, 0.99)
+    assert type(n) is int and n > 10**300
+    assert type(samples_needed(5e-324, 0.5)) is int  # beyond the float range: still a number
+
+
+def test_the_refined_regime_is_still_the_smallest_n():
+    # below 2**48 samples the closed form is refined to the smallest n, bit for bit
+    for eps, conf in [(1e-12, 0.99), (3e-9, 0.999), (1e-6, 0.9)]:
+        n = samples_needed(eps, conf)
+        assert confidence(n, eps) >= conf > confidence(n - 1, eps)
+
+
+def test_rank_above_one_answers_at_once():
+    """The one-by-one search from the normal start took minutes for rank 5 at epsilon 1e-6."""
+    from scipy import stats
+
+    out = _answers_at_once(
+        "from nmpc_gap import samples_needed; print(samples_needed(1e-6, 0.95, rank=5), "
+        "samples_needed(1e-300, 0.99, rank=3))")
+    n, huge = (int(v) for v in out.split())
+    assert stats.binom.sf(4, n, 1e-6) >= 0.95 > stats.binom.sf(4, n - 1, 1e-6)
+    assert confidence(huge, 1e-300, rank=3) >= 0.99 and huge > 10**300
+
+
+def test_confidence_and_epsilon_for_at_extreme_sizes():
+    from fractions import Fraction
+
+    from scipy import stats
+
+    n = 10**324  # beyond the float range; n * 5e-324 is about 4.94
+    assert confidence(n, 5e-324) == pytest.approx(
+        -math.expm1(-float(n * Fraction(5e-324))), rel=1e-12)
+    assert confidence(10**400, 1e-300) == 1.0
+    assert epsilon_for(10**400, 0.99) == 5e-324  # the smallest positive float, never 0
+    assert 0 < epsilon_for(10**400, 0.99, rank=3) <= 1
+    # beyond 2**53 samples the rank > 1 form is the Poisson limit, lambda = -n log(1 - eps)
+    big = 2**60
+    assert confidence(big, 5 / big, rank=3) == pytest.approx(stats.poisson.sf(2, 5.0), rel=1e-9)
+    e = epsilon_for(big, 0.9, rank=3)
+    assert confidence(big, e, rank=3) == pytest.approx(0.9, rel=1e-9)
+
+
+def test_epsilon_for_a_high_rank_and_many_samples_is_not_optimistic():
+    """scipy's Beta inverse returned an epsilon with confidence 0.95 instead of 0.99 here."""
+    for n in (10**7, 10**9):
+        e = epsilon_for(n, 0.99, rank=1000)
+        assert confidence(n, e, rank=1000) == pytest.approx(0.99, abs=1e-9)

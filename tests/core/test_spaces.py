@@ -1,5 +1,6 @@
 import itertools
 import math
+import re
 
 import numpy as np
 import pytest
@@ -132,3 +133,141 @@ def test_sampling_reproducible():
     np.testing.assert_array_equal(a, b)
     with pytest.raises(TypeError, match="rng must be"):
         Box([0], [1]).sample(3, rng="seed")
+
+
+@pytest.mark.parametrize(
+    ("low", "high", "error", "message"),
+    [
+        ([], [], ValueError, r"low and high must have at least one coordinate, got the empty "
+         r"shape \(0,\)"),
+        (np.zeros((0, 2)), np.zeros((0, 2)), ValueError, "1-D of the same shape"),
+        ([0, 0], [1], ValueError, r"same shape, got \(2,\) and \(1,\)"),
+        ([0, -np.inf], [1, 1], ValueError, "finite"),
+        ([0], [np.inf], ValueError, "finite"),
+        ("ab", [1, 1], TypeError, "low must be an array of real numbers, got 'ab'"),
+        ([0], ["x"], TypeError, r"high must be an array of real numbers, got \['x'\]"),
+        ([0j], [1], TypeError, "low must be an array of real numbers"),
+        (None, [1], TypeError, "low must be an array of real numbers, got None"),
+    ],
+)
+def test_box_refuses_empty_mismatched_and_non_finite_bounds(low, high, error, message):
+    with pytest.raises(error, match=message):
+        Box(low, high)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "message"),
+    [
+        ({"center": "ab", "r_min": 0.1, "r_max": 0.2}, TypeError, "center must be an array"),
+        ({"center": [0, np.nan], "r_min": 0.1, "r_max": 0.2}, ValueError, "center must be"),
+        ({"center": [0, 0], "r_min": 0.1, "r_max": np.inf}, ValueError, "r_max must be finite"),
+        ({"center": [0, 0], "r_min": "a", "r_max": 0.2}, TypeError, "r_min must be a real"),
+        ({"center": [0, 0], "r_min": 0.1, "r_max": 0.2, "bounds": 3}, TypeError,
+         r"bounds must be a pair \(low, high\), got 3"),
+        ({"center": [0, 0], "r_min": 0.1, "r_max": 0.2, "bounds": ([], [])}, ValueError,
+         "low and high must have at least one coordinate"),
+        ({"center": [0, 0], "r_min": 0.1, "r_max": 0.2, "bounds": ([0], [1])}, ValueError,
+         "bounds must be 2-D"),
+    ],
+)
+def test_annulus_refuses_bad_arguments_by_name(kwargs, error, message):
+    with pytest.raises(error, match=message):
+        Annulus(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("values", "message"),
+    [
+        (np.zeros((3, 0)), "non-empty"),
+        ([[0.0], [np.nan]], r"values must be finite, got 1 non-finite"),
+        ([1.0, np.inf], "values must be finite"),
+    ],
+)
+def test_finite_refuses_empty_and_non_finite_values(values, message):
+    with pytest.raises(ValueError, match=message):
+        Finite(values)
+
+
+def test_permutations_refuse_bad_arguments_by_name():
+    with pytest.raises(TypeError, match="n must be an integer, got '3'"):
+        Permutations("3")
+    with pytest.raises(ValueError, match="n must be >= 1, got 0"):
+        Permutations(0)
+
+
+def test_finite_duplicates_do_not_change_the_law():
+    """A duplicated row used to be drawn twice as often: the law is uniform over the set."""
+    dup = Finite([[0, 0], [1, 1], [1, 1], [2, 5], [1, 1]])
+    ref = Finite([[0, 0], [1, 1], [2, 5]])
+    np.testing.assert_array_equal(dup.values, ref.values)  # first-seen order kept
+    assert dup.size == 3 and dup.contains([[1, 1]])[0]
+    x = dup.sample(9000, np.random.default_rng(8))
+    np.testing.assert_array_equal(x, ref.sample(9000, np.random.default_rng(8)))
+    counts = np.array([(x == v).all(1).sum() for v in ref.values])
+    assert stats.chisquare(counts).pvalue > 1e-3  # uniform over the 3 distinct points
+    # the multiset law (weights 1/5, 3/5, 1/5) is rejected by the same counts
+    assert stats.chisquare(counts, 9000 * np.array([0.2, 0.6, 0.2])).pvalue < 1e-6
+    assert Finite([3, 1, 3, 2, 1]).values.ravel().tolist() == [3, 1, 2]
+    assert Finite([0.0, -0.0]).size == 1  # equal values, as contains() sees them
+
+
+def _every_space_taking_function():
+    from nmpc_gap import (
+        bound_gap,
+        certified_minimize,
+        certify_solution,
+        estimate_p,
+        evt_bound_gap,
+        percentile_minimize,
+        percentile_minimize_batch,
+    )
+    from nmpc_gap.certify.extreme_value import evt_bound_gap_batch
+    from nmpc_gap.certify.fairness import estimate_p_batch
+    from nmpc_gap.certify.gap import bound_gap_batch
+
+    def cost(X):
+        return np.asarray(X, dtype=float)[:, 0]
+
+    res = percentile_minimize(cost, Box([0], [1]), 20, rng=0)
+    batch = percentile_minimize_batch(cost, Box([0], [1]), 20, 3, rng=0)
+    return {
+        "percentile_minimize": lambda s: percentile_minimize(cost, s, 10),
+        "percentile_minimize_batch": lambda s: percentile_minimize_batch(cost, s, 10, 2),
+        "bound_gap": lambda s: bound_gap(cost, s, res, 10),
+        "bound_gap_batch": lambda s: bound_gap_batch(cost, s, batch, 10),
+        "certified_minimize": lambda s: certified_minimize(cost, s, 10, 10),
+        "certify_solution": lambda s: certify_solution(cost, s, [0.5], 10),
+        "evt_bound_gap": lambda s: evt_bound_gap(cost, s, res, 10),
+        "evt_bound_gap_batch": lambda s: evt_bound_gap_batch(cost, s, batch, 10),
+        "estimate_p": lambda s: estimate_p(cost, s, res, 0.0, 10),
+        "estimate_p_batch": lambda s: estimate_p_batch(cost, s, batch, 0.0, 10),
+    }
+
+
+@pytest.mark.parametrize("name", list(_every_space_taking_function()))
+@pytest.mark.parametrize("bad", ["box", None, Box])
+def test_a_non_space_is_refused_by_name(name, bad):
+    """``percentile_minimize(f, "box", 10)`` raised AttributeError: 'str' has no 'sample'."""
+    call = _every_space_taking_function()[name]
+    with pytest.raises(TypeError, match=r"space must be a Space \(Box, Annulus, Permutations, "
+                       rf"Finite\), got {re.escape(repr(bad))}"):
+        call(bad)
+
+
+def test_a_duck_typed_space_is_accepted():
+    from nmpc_gap import percentile_minimize
+    from nmpc_gap.certify.spaces import check_space
+
+    class Segment:
+        dim = 1
+
+        def sample(self, n, rng=None):
+            return np.random.default_rng(rng).random((n, 1))
+
+        def contains(self, x):
+            return np.ones(len(np.atleast_2d(x)), dtype=bool)
+
+    seg = Segment()
+    assert check_space(seg) is seg
+    res = percentile_minimize(lambda X: X[:, 0], seg, 50, rng=0)
+    assert 0 <= res.cost < 0.2
