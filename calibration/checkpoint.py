@@ -2,16 +2,18 @@
 
 File format (JSON lines, UTF-8):
 
-* line 1, the header: ``{"kind": "nmpc_gap.calibration.checkpoint", "format": 1,
+* line 1, the header: ``{"kind": "nmpc_gap.calibration.checkpoint", "format": 2,
   "key_hash": sha256, "key": {...}}`` where ``key`` is the run's configuration (controller
   settings, scene distribution, seed, number of environments, N_p values, states, reference and
   dense-check settings, package version). Resuming with any other key is refused, naming the
   differing fields.
 * one line per finished batch: ``{"indices": [...], "records": [...], "sha256": ...}``, the hash
-  being over the canonical JSON of ``records``. Each line is written with a single ``os.write``
-  on a descriptor opened with ``O_APPEND`` and then ``fsync``-ed, so a batch is either in the
-  file completely or not at all — except that a process killed *during* that write can leave a
-  partial last line.
+  being a chain: the SHA-256 of the canonical JSON of ``{"previous": <the previous line's hash,
+  the header's key_hash for the first line>, "indices": ..., "records": ...}``. Editing a line
+  therefore means recomputing the hash of it and of every later line, and a line cannot be
+  moved between runs. Each line is written with a single ``os.write`` on a descriptor opened
+  with ``O_APPEND`` and then ``fsync``-ed, so a batch is either in the file completely or not at
+  all — except that a process killed *during* that write can leave a partial last line.
 
 Loading: a final line without its newline (the trace of a kill during a write) is discarded and
 the file truncated back to the last complete line; the batch is simply recomputed. Anything else
@@ -19,6 +21,14 @@ the file truncated back to the last complete line; the batch is simply recompute
 twice — raises :class:`CheckpointError`: a corrupted checkpoint is never used silently.
 Records are plain JSON (floats round-trip exactly), so a resumed run produces the same
 certificate as an uninterrupted one.
+
+The chain catches mistakes and partial edits, but the format is public: a deliberate edit can
+recompute every hash. Resuming therefore also recomputes a few finished environments chosen at
+random from the operating system's entropy (:meth:`Checkpoint.spot_check`; the forger cannot
+know which) and refuses the checkpoint unless their records are reproduced exactly. An edit of
+every record (e.g. every gap set to 0) is always caught; an edit of ``m`` of ``R`` records is
+caught with probability ``1 - C(R - m, k) / C(R, k)`` for ``k`` = :data:`SPOT_CHECKS` checks
+(about ``k m / R``; 3/459 for a single edited record of the paper's run).
 """
 
 from __future__ import annotations
@@ -26,16 +36,23 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import random
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from nmpc_gap.mpc.certificate import diff_configs
 
-__all__ = ["Checkpoint", "CheckpointError", "canonical_json", "key_hash"]
+__all__ = ["Checkpoint", "CheckpointError", "canonical_json", "key_hash", "line_digest",
+           "SPOT_CHECKS"]
 
 KIND = "nmpc_gap.calibration.checkpoint"
-FORMAT = 1
+FORMAT = 2
+SPOT_CHECKS = 3
+"""Finished environments recomputed on resume (:meth:`Checkpoint.spot_check`)."""
+UNCHECKED_FIELDS = ("seconds",)
+"""Record fields that differ between two computations of one environment (wall clock)."""
 
 
 class CheckpointError(ValueError):
@@ -52,8 +69,17 @@ def key_hash(key: dict[str, Any]) -> str:
     return hashlib.sha256(canonical_json(key).encode()).hexdigest()
 
 
-def _records_hash(records: list[dict[str, Any]]) -> str:
-    return hashlib.sha256(canonical_json(records).encode()).hexdigest()
+def line_digest(previous: str, indices: list[int], records: list[dict[str, Any]]) -> str:
+    """The chained hash of a batch line (module docstring)."""
+    text = canonical_json({"previous": previous, "indices": indices, "records": records})
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _comparable(record: dict[str, Any]) -> dict[str, Any]:
+    rec = json.loads(canonical_json(record))
+    for name in UNCHECKED_FIELDS:
+        rec.pop(name, None)
+    return rec
 
 
 class Checkpoint:
@@ -76,12 +102,13 @@ class Checkpoint:
         self.n_environments = int(n_environments)
         self.records: dict[int, dict[str, Any]] = {}
         self.discarded_partial_line = False
+        self.spot_checked: list[int] = []
+        self._last = key_hash(self.key)  # hash the next line chains to
         if self.path.exists() and self.path.stat().st_size > 0:
             self._load()
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            header = {"kind": KIND, "format": FORMAT, "key_hash": key_hash(self.key),
-                      "key": self.key}
+            header = {"kind": KIND, "format": FORMAT, "key_hash": self._last, "key": self.key}
             tmp = self.path.with_name(self.path.name + ".tmp")
             tmp.write_text(canonical_json(header) + "\n")
             os.replace(tmp, self.path)
@@ -113,7 +140,8 @@ class Checkpoint:
                                   f"(kind {kind!r})")
         if header.get("format") != FORMAT:
             raise CheckpointError(f"checkpoint {self.path} has format {header.get('format')!r}, "
-                                  f"this version reads format {FORMAT}")
+                                  f"this version reads format {FORMAT} (a hash chain); start "
+                                  "afresh (without resume)")
         old_key = header.get("key")
         if not isinstance(old_key, dict) or header.get("key_hash") != key_hash(old_key):
             raise CheckpointError(f"checkpoint {self.path} is corrupted: header key and hash "
@@ -131,13 +159,16 @@ class Checkpoint:
                 entry = json.loads(line)
                 records = entry["records"]
                 indices = entry["indices"]
-                ok = entry["sha256"] == _records_hash(records)
-            except (json.JSONDecodeError, KeyError, TypeError) as exc:
+                digest = line_digest(self._last, indices, records)
+                ok = entry["sha256"] == digest
+            except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
                 raise CheckpointError(f"checkpoint {self.path} is corrupted at line {lineno}: "
                                       f"{type(exc).__name__}: {exc}") from None
             if not ok:
                 raise CheckpointError(f"checkpoint {self.path} is corrupted at line {lineno}: "
-                                      "batch hash mismatch")
+                                      "batch hash mismatch (the hash chains to the previous "
+                                      "line and the run key)")
+            self._last = digest
             if [r.get("index") for r in records] != indices:
                 raise CheckpointError(f"checkpoint {self.path} is corrupted at line {lineno}: "
                                       "indices do not match the records")
@@ -159,8 +190,8 @@ class Checkpoint:
         for i in indices:
             if i in self.records:
                 raise CheckpointError(f"environment {i} is already in checkpoint {self.path}")
-        line = canonical_json({"indices": indices, "records": records,
-                               "sha256": _records_hash(records)}) + "\n"
+        digest = line_digest(self._last, indices, records)
+        line = canonical_json({"indices": indices, "records": records, "sha256": digest}) + "\n"
         payload = line.encode()
         fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
         try:
@@ -171,8 +202,36 @@ class Checkpoint:
             os.fsync(fd)
         finally:
             os.close(fd)
+        self._last = digest
         for i, rec in zip(indices, records, strict=True):
             self.records[i] = rec
+
+    # ------------------------------------------------------------------ spot check
+    def spot_check(self, recompute: Callable[[list[int]], list[dict[str, Any]]], *,
+                   n: int = SPOT_CHECKS, rng: random.Random | None = None) -> list[int]:
+        """Recompute ``n`` finished environments; refuse the checkpoint if a record differs.
+
+        ``recompute(indices)`` returns their records. The environments are drawn among the
+        successful records by ``rng`` (default: the operating system's entropy, so the choice
+        cannot be foreseen); fields in :data:`UNCHECKED_FIELDS` are not compared. Returns the
+        checked indices (also in :attr:`spot_checked`).
+        """
+        done = sorted(i for i, r in self.records.items() if r.get("ok"))
+        if not done or n <= 0:
+            return []
+        chosen = sorted((rng or random.SystemRandom()).sample(done, min(n, len(done))))
+        for i, fresh in zip(chosen, recompute(chosen), strict=True):
+            old, new = _comparable(self.records[i]), _comparable(fresh)
+            if old != new:
+                fields = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
+                show = "gap" if "gap" in fields else fields[0]
+                raise CheckpointError(
+                    f"checkpoint {self.path}: spot check failed: environment {i}, recomputed, "
+                    f"differs from its record in {fields} ({show}: checkpoint "
+                    f"{old.get(show)!r:.80}, recomputed {new.get(show)!r:.80}); the checkpoint "
+                    "was edited or written by other code. Start afresh (without resume).")
+        self.spot_checked = chosen
+        return chosen
 
     def __len__(self) -> int:
         return len(self.records)

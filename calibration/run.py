@@ -11,7 +11,8 @@ import numpy as np
 
 from nmpc_gap.calibration.files import savez_atomic
 from nmpc_gap.calibration.spec import RunSpec
-from nmpc_gap.mpc.certificate import CalibrationCertificate
+from nmpc_gap.mpc.certificate import GAPS_FILE, CalibrationCertificate
+from nmpc_gap.mpc.signing import SigningKey, as_signing_key
 
 __all__ = ["CalibrationRun"]
 
@@ -82,16 +83,24 @@ class CalibrationRun:
             "states": np.array(self.spec.states),
         }
 
-    def save(self, out_dir: str | os.PathLike[str], *, plot: bool = True) -> dict[str, Path]:
-        """Write ``certificate_np{N_p}.json`` per N_p, ``gaps.npz`` and ``calibration_gaps.png``."""
+    def save(self, out_dir: str | os.PathLike[str], *, plot: bool = True,
+             sign_key: SigningKey | bytes | str | os.PathLike[str] | None = None
+             ) -> dict[str, Path]:
+        """Write ``gaps.npz``, ``certificate_np{N_p}.json`` per N_p, ``calibration_gaps.png`` and
+        the one-page ``calibration_summary.png`` (the plots unless ``plot=False``).
+
+        With ``sign_key`` (:mod:`nmpc_gap.mpc.signing`: an HMAC secret or an Ed25519 private
+        key) each written certificate carries a signature of its content digest. The gaps are
+        written first: a certificate is checked against the ``gaps.npz`` beside it on load.
+        """
+        key = None if sign_key is None else as_signing_key(sign_key)
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        paths: dict[str, Path] = {}
+        paths: dict[str, Path] = {"gaps": savez_atomic(out / GAPS_FILE, self.arrays())}
         for n, cert in self.certificates.items():
             p = out / f"certificate_np{n}.json"
-            cert.to_json(p)
+            (cert if key is None else cert.signed(key)).to_json(p)
             paths[f"certificate_np{n}"] = p
-        paths["gaps"] = savez_atomic(out / "gaps.npz", self.arrays())
         if plot:
             from nmpc_gap.calibration.plots import plot_calibration
 
@@ -99,4 +108,9 @@ class CalibrationRun:
             p = out / "calibration_gaps.png"
             fig.savefig(p, dpi=120)
             paths["plot"] = p
+            from nmpc_gap.calibration.summary_plot import plot_calibration_summary
+
+            p = out / "calibration_summary.png"
+            plot_calibration_summary(self).savefig(p, dpi=100)
+            paths["summary"] = p
         return paths

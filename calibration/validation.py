@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,7 +34,7 @@ import numpy as np
 
 from nmpc_gap.arena.scene import SceneDistribution
 from nmpc_gap.arena.waypoint import MPCConfig
-from nmpc_gap.calibration.aggregate import reference_figures, split_records
+from nmpc_gap.calibration.aggregate import gap_quantile, reference_figures, split_records
 from nmpc_gap.calibration.driver import execute
 from nmpc_gap.calibration.files import savez_atomic, write_text_atomic
 from nmpc_gap.calibration.options import ExecutionOptions, split_options
@@ -41,8 +42,9 @@ from nmpc_gap.calibration.reference import ReferenceSettings
 from nmpc_gap.calibration.spec import ClosedLoopSettings, DenseCheckSettings, RunSpec
 from nmpc_gap.certify._validation import check_positive_int, check_probability
 from nmpc_gap.certify.binomial import clopper_pearson
-from nmpc_gap.certify.records import CertificateError
-from nmpc_gap.mpc.certificate import CalibrationCertificate, config_hash, diff_configs
+from nmpc_gap.certify.records import CertificateError, to_jsonable
+from nmpc_gap.mpc.certificate import CalibrationCertificate, KeySource, config_hash, diff_configs
+from nmpc_gap.mpc.signing import as_signing_key
 
 __all__ = ["ValidationResult", "validate", "validate_many", "save_validation",
            "spec_from_certificates"]
@@ -66,7 +68,8 @@ class ValidationResult:
     gaps : ndarray
         The validation gaps (failed environments excluded).
     cutoff : float
-        Empirical ``1 - epsilon`` quantile of ``gaps`` (the paper's "true 99 % cutoff").
+        Empirical ``1 - epsilon`` quantile of ``gaps`` (the paper's "true 99 % cutoff"), by
+        :func:`~nmpc_gap.calibration.aggregate.gap_quantile` (numpy's ``method="higher"``).
     fraction_under : float
         Share of gaps ``<= bound``.
     interval : (float, float)
@@ -132,7 +135,7 @@ class ValidationResult:
             "certificate_hash": self.certificate_hash,
             "gap_summary": {
                 "mean": float(g.mean()) if g.size else None,
-                "median": float(np.median(g)) if g.size else None,
+                "median": float(gap_quantile(g, 0.5)) if g.size else None,
                 "max": float(g.max()) if g.size else None,
                 "n_zero": int(np.sum(g == 0.0)),
             },
@@ -154,9 +157,15 @@ class ValidationResult:
         )
 
 
-def _load(cert: CertificateSource) -> CalibrationCertificate:
-    return cert if isinstance(cert, CalibrationCertificate) else \
-        CalibrationCertificate.from_json(cert)
+def _load(cert: CertificateSource, verify_key: KeySource | None = None
+          ) -> CalibrationCertificate:
+    """A certificate, checked (:mod:`nmpc_gap.mpc.certificate`) before anything is computed."""
+    if not isinstance(cert, CalibrationCertificate):
+        return CalibrationCertificate.from_json(cert, verify_key=verify_key)
+    cert.check_consistent()
+    if verify_key is not None:
+        cert.verify(verify_key)
+    return cert
 
 
 def spec_from_certificates(
@@ -223,7 +232,7 @@ def _result(cert: CalibrationCertificate, k: int, spec: RunSpec,
     gaps = np.array([r["gap"][k] for r in ok], dtype=float)
     if gaps.size:
         under = int(np.sum(gaps <= cert.bound))
-        cutoff = float(np.quantile(gaps, 1.0 - cert.epsilon, method="higher"))
+        cutoff = float(gap_quantile(gaps, 1.0 - cert.epsilon))
         interval = clopper_pearson(under, gaps.size, level)
         frac = under / gaps.size
     else:
@@ -255,6 +264,7 @@ def validate_many(
     seed: int | None = None,
     interval_level: float = 0.95,
     dense_check: float | DenseCheckSettings = 0.0,
+    verify_key: KeySource | None = None,
     **options: Unpack[ExecutionOptions],
 ) -> dict[int, ValidationResult]:
     """Validate certificates that differ only in ``N_p`` on shared fresh environments.
@@ -264,7 +274,8 @@ def validate_many(
     """
     if isinstance(certificates, (CalibrationCertificate, str, os.PathLike)):
         raise TypeError("validate_many takes a sequence of certificates; use validate for one")
-    certs = [_load(c) for c in certificates]
+    key = None if verify_key is None else as_signing_key(verify_key)
+    certs = [_load(c, key) for c in certificates]
     if not certs:
         raise ValueError("certificates must not be empty")
     level = check_probability("interval_level", interval_level, high_open=True)
@@ -282,6 +293,7 @@ def validate(
     seed: int | None = None,
     interval_level: float = 0.95,
     dense_check: float | DenseCheckSettings = 0.0,
+    verify_key: KeySource | None = None,
     **options: Unpack[ExecutionOptions],
 ) -> ValidationResult:
     """Validate a certificate on ``n_environments`` fresh environments (paper Fig. 4).
@@ -298,6 +310,10 @@ def validate(
         Level of the Clopper-Pearson interval of ``P[gap <= bound]``.
     dense_check : float or DenseCheckSettings
         Share of validation environments whose reference gets the dense check (default none).
+    verify_key : key file path, SigningKey or bytes, optional
+        The certificate must be signed and its signature verify (:mod:`nmpc_gap.mpc.signing`).
+        Every certificate is checked (:mod:`nmpc_gap.mpc.certificate`) before anything is
+        computed.
     **options
         :class:`~nmpc_gap.calibration.options.ExecutionOptions` (``workers``, ``checkpoint``,
         ``resume``, ``progress``, ``batch_size``), as for :func:`~nmpc_gap.calibration.calibrate`.
@@ -307,21 +323,27 @@ def validate(
                         f"{type(certificate).__name__}; use validate_many for several")
     split_options(dict(options), "validate", spec=False)
     results = validate_many([certificate], n_environments, seed=seed,
-                            interval_level=interval_level, dense_check=dense_check, **options)
+                            interval_level=interval_level, dense_check=dense_check,
+                            verify_key=verify_key, **options)
     return next(iter(results.values()))
 
 
 def save_validation(results: dict[int, ValidationResult] | ValidationResult,
                     out_dir: str | os.PathLike[str], *, plot: bool = True) -> dict[str, Path]:
-    """Write ``validation_np{N_p}.json`` per N_p, ``validation_gaps.npz`` and a Fig. 4 plot."""
+    """Write ``validation_np{N_p}.json`` per N_p, ``validation_gaps.npz`` and a Fig. 4 plot.
+
+    Each file is written atomically (complete or absent); non-finite numbers take the JSON form
+    of :func:`~nmpc_gap.certify.records.to_jsonable`, so the JSON never fails on a NaN cutoff.
+    The results (JSON and NPZ) are written before the plot.
+    """
     res = {results.n_samples: results} if isinstance(results, ValidationResult) else results
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths: dict[str, Path] = {}
     for n, r in res.items():
         paths[f"validation_np{n}"] = write_text_atomic(
-            out / f"validation_np{n}.json", json.dumps(r.to_dict(), indent=2, allow_nan=False)
-            + "\n")
+            out / f"validation_np{n}.json",
+            json.dumps(to_jsonable(r.to_dict()), indent=2, allow_nan=False) + "\n")
     arrays: dict[str, np.ndarray] = {"n_samples": np.array(sorted(res), dtype=np.int64)}
     for n, r in res.items():
         arrays[f"gaps_np{n}"] = r.gaps
@@ -331,8 +353,11 @@ def save_validation(results: dict[int, ValidationResult] | ValidationResult,
     if plot:
         from nmpc_gap.calibration.plots import plot_validation
 
-        fig = plot_validation(list(res.values()))
         p = out / "validation_gaps.png"
-        fig.savefig(p, dpi=120)
-        paths["plot"] = p
+        try:
+            plot_validation(list(res.values())).savefig(p, dpi=120)
+            paths["plot"] = p
+        except (OSError, ValueError, RuntimeError) as exc:  # the results are written already
+            warnings.warn(f"validation plot {p} not written ({type(exc).__name__}: {exc}); the "
+                          "results are in the JSON and NPZ files", RuntimeWarning, stacklevel=2)
     return paths

@@ -20,7 +20,8 @@ def test_readme_python_block_runs(index, tmp_path, monkeypatch):
         out = tmp_path / "nmpc-gap-calibration"
         out.mkdir()
         CalibrationCertificate(
-            bound=0.05, epsilon=0.01, confidence=0.99, n_environments=459, n_samples=300,
+            bound=0.05, epsilon=0.01, confidence=1 - 0.99**459, n_environments=459,
+            n_samples=300,
             config_hash=config_hash(cfg), config=cfg,
         ).to_json(out / "certificate_np300.json")
     monkeypatch.chdir(tmp_path)

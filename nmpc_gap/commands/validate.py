@@ -4,15 +4,24 @@ Writes into ``--out`` (default: the first certificate's directory) ``validation_
 ``validation_gaps.npz``, ``validation_gaps.png`` and ``validation_checkpoint.jsonl``. Several
 certificates (one per N_p of one calibration) share environments and references. Exit status 0
 when every certified bound is consistent with the validation (the Clopper-Pearson interval of
-P[gap <= bound] reaches 1 - epsilon), 1 otherwise or if environments failed.
+P[gap <= bound] reaches 1 - epsilon), 1 otherwise or if environments failed, 2 on a refused
+certificate or bad arguments.
+
+Every certificate is checked before anything is computed (:mod:`nmpc_gap.mpc.certificate`:
+recomputed fields, ``gaps.npz`` beside it, content digest; with ``--verify-key FILE`` its
+signature). Computed results are never lost to a save error: the summaries are printed first,
+and if ``--out`` cannot take the files they are written to a fresh temporary directory, whose
+path is reported (exit 2).
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from nmpc_gap.commands.calibrate import add_execution_args, execution_workers
 
@@ -36,14 +45,20 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="output directory (default: the first certificate's directory)")
     p.add_argument("--dense-check", type=float, default=0.0, metavar="FRACTION",
                    help="share of environments whose reference gets the dense check (0)")
+    p.add_argument("--verify-key", type=Path, default=None, metavar="FILE",
+                   help="key that must verify each certificate's signature: an Ed25519 PEM "
+                   "public key or the HMAC key file (an unsigned certificate is refused)")
     add_execution_args(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     from nmpc_gap.calibration.validation import save_validation, validate_many
+    from nmpc_gap.commands.checks import input_file, output_dir
 
-    out: Path = args.out if args.out is not None else args.certificates[0].parent
+    for cert in args.certificates:  # refused naming the argument, before any file is touched
+        input_file("CERT", cert)
+    out = output_dir("--out", args.out if args.out is not None else args.certificates[0].parent)
     t0 = time.perf_counter()
     with execution_workers(args) as workers:
         results = validate_many(
@@ -56,16 +71,43 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             dense_check=args.dense_check,
             batch_size=args.batch_size,
+            verify_key=args.verify_key,
         )
-    paths = save_validation(results, out)
     wall = time.perf_counter() - t0
     ok = True
     for r in results.values():
         print(r.summary())
         ok &= r.consistent and r.failures == 0
-    print(f"-> {out} ({', '.join(p.name for p in paths.values())}; {wall:.1f} s)")
+    saved = _save(results, out, save_validation)
+    if saved is None:
+        return 2
+    print(f"-> {saved[0]} ({', '.join(p.name for p in saved[1].values())}; {wall:.1f} s)")
     if not ok:
         print("nmpc-gap validate: a certificate is refuted by the validation or environments "
               "failed", file=sys.stderr)
         return 1
     return 0
+
+
+def _save(results: dict[int, Any], out: Path, save: Any) -> tuple[Path, dict[str, Path]] | None:
+    """Save into ``out``; on an error, into a fresh temporary directory (reported on stderr).
+
+    Returns ``(directory, paths)`` when the results are in ``out``, None when they had to go
+    elsewhere (or, should that fail too, are only in the printed summaries).
+    """
+    try:
+        return out, save(results, out)
+    except (OSError, ValueError) as exc:
+        error = f"{type(exc).__name__}: {exc}"
+    try:
+        fallback = Path(tempfile.mkdtemp(prefix="nmpc-gap-validation-"))
+        paths = save(results, fallback)
+    except (OSError, ValueError) as exc:
+        print(f"nmpc-gap validate: error: could not write the results to {out} ({error}) nor "
+              f"to a temporary directory ({type(exc).__name__}: {exc}); the summaries above "
+              "are the results", file=sys.stderr)
+        return None
+    print(f"nmpc-gap validate: error: could not write the results to {out} ({error}); they "
+          f"are kept in {fallback} ({', '.join(p.name for p in paths.values())})",
+          file=sys.stderr)
+    return None

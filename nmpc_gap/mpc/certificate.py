@@ -5,23 +5,72 @@ Produced offline by :func:`nmpc_gap.calibration.calibrate`, loaded here with num
 configuration it was made for (``config``) and its SHA-256 (``config_hash``): controller settings
 (N_p, horizon, radii, dt, margins, gains, prediction mode), scene-distribution parameters and the
 package version. An MPC whose configuration differs refuses the certificate and names the fields.
+
+What loading checks (:meth:`CalibrationCertificate.from_dict` / ``from_json``), in this order,
+each refusal a :class:`CertificateError` naming the field and the values:
+
+1. the schema (kind, version, field types); a schema-1 file (nmpc-gap 0.1, no digest) is
+   refused after these checks, with the ``nmpc-gap calibrate`` command that remakes it;
+2. what can be recomputed: ``0 < epsilon < 1``; ``n_environments >= 1``; ``1 <= rank <= R``;
+   ``bound`` finite and ``>= 0``; ``confidence`` equal to Theorem 3's ``1 - (1-epsilon)^R``
+   (rank 1) or ``P[Bin(R, epsilon) >= rank]``; ``failures`` equal to the entries of ``failed``;
+   ``n_samples`` equal to the N_p in ``config``; ``config_hash`` equal to the SHA-256 of
+   ``config``;
+3. where ``gaps.npz`` lies beside the file (``from_json``): it is read with
+   ``allow_pickle=False``, the digest of this N_p's gaps equals ``gaps_digest``, they count
+   ``n_environments`` finite gaps and ``failures`` missing ones, and ``bound`` is their
+   ``rank``-th largest;
+4. the content digest (:attr:`CalibrationCertificate.digest`: SHA-256 over the canonical JSON of
+   every field but ``timing`` and ``signature``) equals the recorded ``digest``;
+5. with a verify key, the signature (:mod:`nmpc_gap.mpc.signing`) over that digest.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
+import math
+import numbers
+import os
+import re
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, ClassVar
 
-from nmpc_gap.certify.records import CertificateError, SerializableCertificate
+import numpy as np
+
+from nmpc_gap.certify import sample_size
+from nmpc_gap.certify.records import (
+    CertificateError,
+    SerializableCertificate,
+    json_source_path,
+    read_json_file,
+    to_jsonable,
+)
+from nmpc_gap.mpc.signing import SigningKey, as_signing_key, sign_digest, verify_digest
 
 __all__ = [
     "CalibrationCertificate",
     "CertificateMismatchError",
     "config_hash",
     "diff_configs",
+    "gaps_digest",
+    "CONFIDENCE_RTOL",
+    "KeySource",
+    "GAPS_FILE",
 ]
+
+CONFIDENCE_RTOL = 1e-9
+"""Relative tolerance between a recorded confidence and the one recomputed from (R, eps, rank)."""
+GAPS_FILE = "gaps.npz"
+"""The per-environment gaps a calibration writes beside its certificates."""
+_NEW_IN_SCHEMA_2 = {"gaps_digest": "", "signature": None}
+_HEX64 = re.compile(r"[0-9a-f]{64}")
+_NAME = "CalibrationCertificate"
+
+KeySource = SigningKey | bytes | str | os.PathLike[str]
+"""A verify / sign key: a :class:`SigningKey`, HMAC secret bytes, or a key file path."""
 
 
 class CertificateMismatchError(CertificateError):
@@ -35,6 +84,13 @@ def _canonical(config: dict[str, Any]) -> str:
 def config_hash(config: dict[str, Any]) -> str:
     """SHA-256 of the canonical JSON of a configuration dict (key order does not matter)."""
     return hashlib.sha256(_canonical(config).encode()).hexdigest()
+
+
+def gaps_digest(gaps: Any) -> str:
+    """SHA-256 of gaps as little-endian float64 bytes, NaN (a failed environment) canonical."""
+    g = np.asarray(gaps, dtype="<f8").reshape(-1)
+    g = np.where(np.isnan(g), np.nan, g).astype("<f8")
+    return hashlib.sha256(g.tobytes()).hexdigest()
 
 
 def _flatten(d: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -57,6 +113,100 @@ def diff_configs(expected: dict[str, Any], actual: dict[str, Any]) -> list[str]:
         if _canonical({"v": va}) != _canonical({"v": vb}):
             lines.append(f"{key}: certificate {va!r}, controller {vb!r}")
     return lines
+
+
+def _number(value: Any) -> float:
+    """A float field of the JSON form (``"inf"`` / ``"-inf"`` strings included)."""
+    if isinstance(value, str):
+        return math.inf if value == "inf" else -math.inf
+    return float(value)
+
+
+def _check_numbers(data: dict[str, Any]) -> None:
+    """Step 2 of the module docstring: the fields that can be recomputed or range-checked."""
+    eps = _number(data["epsilon"])
+    if not 0.0 < eps < 1.0:
+        raise CertificateError(f"{_NAME}: epsilon must be in (0, 1), got {data['epsilon']!r}")
+    failures, failed = data["failures"], data["failed"]
+    if failures < 0 or failures != len(failed):
+        raise CertificateError(f"{_NAME}: failures ({failures!r}) must equal the number of "
+                               f"entries of failed ({len(failed)})")
+    n_env = data["n_environments"]
+    if n_env < 1 and not (n_env == 0 and failures > 0):
+        raise CertificateError(f"{_NAME}: n_environments must be >= 1, got {n_env!r}")
+    rank = data["rank"]
+    if not 1 <= rank <= max(n_env, 1):
+        raise CertificateError(f"{_NAME}: rank must be in 1..n_environments (= {n_env}), got "
+                               f"{rank!r}")
+    bound = _number(data["bound"])
+    if not (math.isfinite(bound) and bound >= 0.0):
+        raise CertificateError(f"{_NAME}: bound must be finite and >= 0, got {data['bound']!r}")
+    conf = _number(data["confidence"])
+    if not 0.0 <= conf <= 1.0:
+        raise CertificateError(f"{_NAME}: confidence must be in [0, 1], got "
+                               f"{data['confidence']!r}")
+    expected = sample_size.confidence(n_env, eps, rank=rank) if n_env else 0.0
+    if not math.isclose(conf, expected, rel_tol=CONFIDENCE_RTOL, abs_tol=0.0):
+        form = "1 - (1 - epsilon)^R" if rank == 1 else "P[Bin(R, epsilon) >= rank]"
+        raise CertificateError(
+            f"{_NAME}: confidence {conf!r} does not match n_environments = {n_env}, epsilon = "
+            f"{eps!r}, rank = {rank}: Theorem 3 gives {form} = {expected!r}")
+    mpc = data["config"].get("mpc")
+    n_p = mpc.get("n_samples", "<missing>") if isinstance(mpc, dict) else "<missing>"
+    if isinstance(n_p, bool) or not isinstance(n_p, numbers.Integral) or \
+            n_p != data["n_samples"]:
+        raise CertificateError(f"{_NAME}: n_samples {data['n_samples']!r} does not match "
+                               f"config.mpc.n_samples {n_p!r}")
+    actual = config_hash(data["config"])
+    if actual != data["config_hash"]:
+        raise CertificateError(
+            f"{_NAME}: config_hash does not match config (edited or corrupted): recorded "
+            f"{data['config_hash'][:16]}..., config hashes to {actual[:16]}...")
+
+
+def _recalibrate_command(data: dict[str, Any]) -> str:
+    states = " --states closed_loop" if data.get("states") == "closed_loop" else ""
+    return (f"nmpc-gap calibrate --environments {data['n_environments'] + data['failures']} "
+            f"--samples {data['n_samples']} --epsilon {_number(data['epsilon']):g} "
+            f"--seed {data['seed']}{states} --out DIR")
+
+
+def _read_gaps(path: Path, n_samples: int) -> np.ndarray:
+    """The gaps of ``N_p = n_samples`` in ``gaps.npz`` (read without pickle)."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            n_values = np.asarray(z["n_samples"]).reshape(-1)
+            gaps = np.asarray(z["gaps"], dtype=float)
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is a refusal, with its cause
+        raise CertificateError(f"{_NAME}: {path} cannot be read as the calibration's gaps "
+                               f"without pickle ({type(exc).__name__}: {exc})") from None
+    hits = np.flatnonzero(n_values == n_samples)
+    if gaps.ndim != 2 or gaps.shape[0] != n_values.size or hits.size != 1:
+        raise CertificateError(f"{_NAME}: {path} holds no gaps for n_samples = {n_samples} "
+                               f"(its n_samples: {n_values.tolist()}, gaps shape {gaps.shape})")
+    return gaps[int(hits[0])]
+
+
+def _check_gaps(data: dict[str, Any], path: Path) -> None:
+    """Step 3 of the module docstring."""
+    row = _read_gaps(path, data["n_samples"])
+    found = gaps_digest(row)
+    if found != data["gaps_digest"]:
+        raise CertificateError(
+            f"{_NAME}: gaps_digest {data['gaps_digest'][:16] or '(none)'}... does not match the "
+            f"gaps for n_samples = {data['n_samples']} in {path} ({found[:16]}...): the file "
+            "was edited or belongs to another run")
+    ok = row[np.isfinite(row)]
+    if ok.size != data["n_environments"] or row.size != ok.size + data["failures"]:
+        raise CertificateError(
+            f"{_NAME}: n_environments {data['n_environments']} / failures {data['failures']} "
+            f"do not match {path}: {ok.size} computed and {row.size - ok.size} missing gaps")
+    rank = data["rank"]
+    kth = float(np.sort(ok)[-rank]) if ok.size else 0.0
+    if _number(data["bound"]) != kth:
+        raise CertificateError(
+            f"{_NAME}: bound {data['bound']!r} is not the rank-{rank} (largest = 1) gap of "
+            f"{path}, which is {kth!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -97,6 +247,12 @@ class CalibrationCertificate(SerializableCertificate):
         Reference-optimum quality figures (refinement improvements, IPOPT failures, dense check).
     timing : dict
         Wall-clock figures; not part of the certified content (see :meth:`content`).
+    gaps_digest : str
+        :func:`gaps_digest` of this N_p's row of ``gaps.npz`` ("" when made without gaps).
+    signature : dict or None
+        ``{"scheme", "key_id", "value"}`` over :attr:`digest` (:meth:`signed`), or None.
+
+    The JSON form also carries ``digest`` (:attr:`digest`), checked on load.
     """
 
     bound: float
@@ -115,27 +271,98 @@ class CalibrationCertificate(SerializableCertificate):
     gap_summary: dict[str, Any] = field(default_factory=dict)
     reference: dict[str, Any] = field(default_factory=dict)
     timing: dict[str, Any] = field(default_factory=dict)
+    gaps_digest: str = ""
+    signature: dict[str, Any] | None = None
 
     KIND: ClassVar[str] = "nmpc_gap.CalibrationCertificate"
-    SCHEMA_VERSION: ClassVar[int] = 1
+    SCHEMA_VERSION: ClassVar[int] = 2
 
-    @classmethod
-    def validate_dict(cls, data: Any) -> None:
-        super().validate_dict(data)
-        if config_hash(data["config"]) != data["config_hash"]:
-            raise CertificateError(
-                "CalibrationCertificate: config_hash does not match config (edited or corrupted)"
-            )
-        if not 0 < data["epsilon"] <= 1:
-            raise CertificateError(
-                f"CalibrationCertificate: epsilon must be in (0, 1], got {data['epsilon']!r}"
-            )
+    # ------------------------------------------------------------------ digest and JSON
+    def _digested(self) -> dict[str, Any]:
+        d = super().to_dict()
+        d.pop("timing")
+        d.pop("signature")
+        return d
+
+    @property
+    def digest(self) -> str:
+        """SHA-256 of the canonical JSON of every field but ``timing`` and ``signature``."""
+        text = json.dumps(to_jsonable(self._digested()), sort_keys=True,
+                          separators=(",", ":"), allow_nan=False)
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON dict with ``kind``, ``schema_version`` and ``digest``."""
+        d = super().to_dict()
+        d["digest"] = self.digest
+        return d
 
     def content(self) -> dict[str, Any]:
         """The certified content: the dict form without ``timing`` (equal across executors)."""
         d = self.to_dict()
         d.pop("timing")
         return d
+
+    # ------------------------------------------------------------------ loading
+    @classmethod
+    def validate_dict(cls, data: Any) -> None:
+        """Steps 1 and 2 of the module docstring (schema, recomputable fields)."""
+        if isinstance(data, dict) and data.get("kind") == cls.KIND and \
+                data.get("schema_version") == 1:
+            probe = {**_NEW_IN_SCHEMA_2, **data, "schema_version": cls.SCHEMA_VERSION}
+            super().validate_dict(probe)
+            _check_numbers(data)
+            raise CertificateError(
+                f"{_NAME}: written by nmpc-gap 0.1 (schema_version 1), which records no content "
+                "digest, so an edit of its bound cannot be detected; it is not loaded. "
+                f"Recalibrate: {_recalibrate_command(data)}")
+        super().validate_dict(data)
+        digest = data.get("digest")
+        if not isinstance(digest, str) or not _HEX64.fullmatch(digest):
+            raise CertificateError(f"{_NAME}: field 'digest' must be a SHA-256 hex string, got "
+                                   f"{digest!r:.80}")
+        _check_numbers(data)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], *, verify_key: KeySource | None = None,
+                  gaps: str | os.PathLike[str] | None = None) -> CalibrationCertificate:
+        """Load and check (module docstring); ``gaps``: a ``gaps.npz`` to check against."""
+        cls.validate_dict(data)
+        if gaps is not None:
+            _check_gaps(data, Path(gaps))
+        cert = super().from_dict(data)
+        if cert.digest != data["digest"]:
+            raise CertificateError(
+                f"{_NAME}: digest mismatch: the recorded digest {data['digest'][:16]}... is not "
+                f"that of the certificate's fields ({cert.digest[:16]}...): a field was edited "
+                "or corrupted after the certificate was written")
+        if verify_key is not None:
+            cert.verify(verify_key)
+        return cert
+
+    @classmethod
+    def from_json(cls, source: str | os.PathLike[str], *,
+                  verify_key: KeySource | None = None) -> CalibrationCertificate:
+        """Load from a JSON file (checked against ``gaps.npz`` beside it) or a JSON string."""
+        key = None if verify_key is None else as_signing_key(verify_key)
+        path = json_source_path(source)
+        if path is None:
+            try:
+                data = json.loads(str(source))
+            except json.JSONDecodeError as exc:
+                raise CertificateError(f"{_NAME}: not valid JSON ({exc})") from None
+            return cls.from_dict(data, verify_key=key)
+        data = read_json_file(path, _NAME)  # errors name the file (missing, directory, binary)
+        beside = path.parent / GAPS_FILE
+        try:
+            return cls.from_dict(data, verify_key=key, gaps=beside if beside.exists() else None)
+        except CertificateError as exc:
+            raise type(exc)(f"{path}: {exc}") from None
+
+    # ------------------------------------------------------------------ checks
+    def check_consistent(self) -> None:
+        """Steps 1-2 on this object (for certificates built or edited in memory)."""
+        type(self).validate_dict(self.to_dict())
 
     def check_usable(self) -> None:
         """Raise unless every environment's gap was computed."""
@@ -154,12 +381,29 @@ class CalibrationCertificate(SerializableCertificate):
                 + ("; ".join(diffs) if diffs else "(hash differs)")
             )
 
+    # ------------------------------------------------------------------ signatures
+    def signed(self, key: KeySource) -> CalibrationCertificate:
+        """This certificate with a signature of its :attr:`digest` by ``key``."""
+        return dataclasses.replace(self, signature=sign_digest(self.digest,
+                                                               as_signing_key(key)))
+
+    def verify(self, key: KeySource) -> None:
+        """Raise :class:`CertificateError` unless signed and the signature verifies."""
+        k = as_signing_key(key)
+        if self.signature is None:
+            raise CertificateError(f"certificate is not signed, but a verify key ({k.source}) "
+                                   "was given: refused")
+        verify_digest(self.digest, self.signature, k)
+
     def summary(self) -> str:
         """A few readable lines."""
+        signed = "unsigned" if self.signature is None else \
+            f"signed {self.signature.get('scheme')} key {self.signature.get('key_id')}"
         return (
             f"per-step optimality gap <= {self.bound:.4g} m with probability >= "
             f"{1 - self.epsilon:.4g} at confidence {self.confidence:.4g}\n"
             f"  R = {self.n_environments} environments ({self.states} states), N_p = "
             f"{self.n_samples}, rank {self.rank}, failures {self.failures}\n"
-            f"  config {self.config_hash[:12]}, nmpc-gap {self.package_version}, seed {self.seed}"
+            f"  config {self.config_hash[:12]}, nmpc-gap {self.package_version}, seed {self.seed}, "
+            f"digest {self.digest[:12]} ({signed})"
         )

@@ -29,16 +29,22 @@ SCHEMAS_0_1 = {
     "gap:float reference_value:float subset_rule:str subset_size:int",
     SolutionCertificate: "percentile:float confidence:float n_samples:int n_better:int "
     "n_ties:int solution_cost:float",
+    # the extreme-value records append asymptotic:bool (always true); 0.1 files without it
+    # load, see tests/core/test_extreme_value.py::test_json_says_asymptotic
     MinimumInterval: "lower:float upper:float kth_smallest:float confidence:float alpha:float "
-    "k:int n_samples:int",
+    "k:int n_samples:int asymptotic:bool",
     ExtremeValueGapCertificate: "bound:float optimum_lower_bound:float solution_cost:float "
-    "confidence:float alpha:float k:int n_samples:int n_fresh_samples:int",
+    "confidence:float alpha:float k:int n_samples:int n_fresh_samples:int asymptotic:bool",
     MeanGapCertificate: "bound:float mean:float confidence:float n_problems:int gap_range:float "
     "method:str",
-    # 0.1 also wrote "fairness": null, which was never anything else; it is ignored on load
+    # 0.1 also wrote "fairness": null, which was never anything else; it is ignored on load.
+    # Schema 2 appends gaps_digest and signature (and a "digest" key); 0.1 files are refused,
+    # see test_a_0_1_calibration_certificate_is_refused and tests/calibration/
+    # test_certificate_integrity.py
     CalibrationCertificate: "bound:float epsilon:float confidence:float n_environments:int "
     "n_samples:int config_hash:str config:dict rank:int states:str seed:int "
-    "package_version:str failures:int failed:list gap_summary:dict reference:dict timing:dict",
+    "package_version:str failures:int failed:list gap_summary:dict reference:dict timing:dict "
+    "gaps_digest:str signature:dict?",
     Scene: "obstacles:list goals:list agent:list others:list grid_shape:list",
 }
 
@@ -59,14 +65,15 @@ def test_derived_schema_is_the_0_1_schema(cls):
     assert list(cls.schema().items()) == expected
 
 
-def test_a_0_1_calibration_certificate_loads_and_round_trips():
-    cert = CalibrationCertificate.from_json(CALIBRATION_0_1)
-    assert cert.bound == math.inf and cert.n_environments == 459
-    assert not hasattr(cert, "fairness")
-    old = json.loads(CALIBRATION_0_1)
-    del old["fairness"]
-    assert cert.to_dict() == old
-    assert CalibrationCertificate.from_json(cert.to_json()).to_dict() == old
+def test_a_0_1_calibration_certificate_is_refused():
+    # 0.1 files carry no content digest: refused, after the checks that can be recomputed
+    # (this one fails them: failures 0 with one failed entry, an infinite bound, ...)
+    with pytest.raises(CertificateError, match=r"failures \(0\) must equal the number of "
+                       r"entries of failed \(1\)"):
+        CalibrationCertificate.from_json(CALIBRATION_0_1)
+    fixed = {**json.loads(CALIBRATION_0_1), "failed": []}
+    with pytest.raises(CertificateError, match="bound must be finite and >= 0, got 'inf'"):
+        CalibrationCertificate.from_dict(fixed)
 
 
 def test_a_0_1_gap_certificate_loads(tmp_path: pathlib.Path):
