@@ -3,15 +3,24 @@
 :func:`execute` computes (or resumes from a checkpoint) every environment of a
 :class:`~nmpc_gap.calibration.spec.RunSpec` in batches on the chosen workers, with a progress
 bar; :func:`run_calibration` and :func:`calibrate` are the public entry points on top of it.
+
+Every argument is checked before any file is touched: a bad ``workers`` or ``batch_size`` never
+deletes an existing checkpoint. A pool worker that dies (killed, out of memory) costs only its
+unfinished batches, which run again on a fresh pool (at most
+:data:`~nmpc_gap.calibration.executors.POOL_RETRIES` times); after that
+:class:`~nmpc_gap.calibration.executors.WorkerCrashError` says how to resume.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import time
-from collections.abc import Sequence
+import warnings
+from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any, Unpack
 
@@ -21,9 +30,12 @@ from nmpc_gap.calibration.aggregate import build_certificates
 from nmpc_gap.calibration.checkpoint import Checkpoint, key_hash
 from nmpc_gap.calibration.environments import run_environments
 from nmpc_gap.calibration.executors import (
+    POOL_RETRIES,
+    WorkerCrashError,
     load_average,
     make_batches,
     open_executor,
+    pool_size,
     run_batches,
     worker_count,
 )
@@ -41,6 +53,20 @@ def default_batch_size(n_todo: int, n_workers: int) -> int:
     """About 16 batches per worker for load balance (a worker's last batch is the others'
     wait), 8..256 environments each."""
     return int(min(256, max(8, math.ceil(n_todo / max(1, 16 * n_workers)))))
+
+
+def _check_execution(workers: Any, checkpoint: Any, resume: Any, progress: Any,
+                     batch_size: Any) -> int:
+    """Validate the :class:`ExecutionOptions` (before any file is touched); the worker count."""
+    n_workers = worker_count(workers)
+    if batch_size is not None:
+        check_positive_int("batch_size", batch_size)
+    for name, value in (("resume", resume), ("progress", progress)):
+        if not isinstance(value, (bool, np.bool_)):
+            raise TypeError(f"{name} must be True or False, got {value!r}")
+    if checkpoint is not None and not isinstance(checkpoint, (str, os.PathLike)):
+        raise TypeError(f"checkpoint must be a path or None, got {checkpoint!r}")
+    return n_workers
 
 
 def _open_checkpoint(spec: RunSpec, checkpoint: str | os.PathLike[str] | None,
@@ -83,16 +109,18 @@ def execute(
     """Compute (or resume) every environment of ``spec``; return ``(records, timing)``.
 
     The keywords are the :class:`~nmpc_gap.calibration.options.ExecutionOptions`; ``desc``
-    labels the progress bar.
+    labels the progress bar. All of them are checked before the checkpoint is opened (or, with
+    ``resume=False``, deleted).
     """
     t0 = time.perf_counter()
-    n_workers = worker_count(workers)
+    n_workers = _check_execution(workers, checkpoint, resume, progress, batch_size)
     ckpt = _open_checkpoint(spec, checkpoint, resume)
+    if ckpt is not None:  # resumed records must be reproducible (checkpoint.spot_check)
+        ckpt.spot_check(functools.partial(run_environments, spec))
     done = dict(ckpt.records) if ckpt is not None else {}
     todo = [i for i in range(spec.n_environments) if i not in done]
     bs = batch_size if batch_size is not None else default_batch_size(len(todo),
                                                                       max(n_workers, 2))
-    check_positive_int("batch_size", bs)
     batches = make_batches(todo, bs)
     results = dict(done)
     n_failed = sum(not r.get("ok") for r in done.values())
@@ -109,21 +137,58 @@ def execute(
         if n_failed:
             bar.set_postfix(failed=n_failed)
 
-    description = "nothing to compute (all environments resumed)"
-    if batches:
+    def run_some(pending: list[list[int]]) -> str:
+        nonlocal bar
         # the executor first: a forked pool must not inherit the progress bar's thread
-        with open_executor(workers) as (ex, description):
+        with open_executor(workers, n_batches=len(pending)) as (ex, description):
             bar = progress_bar(desc=desc, enabled=progress, total=spec.n_environments,
-                               unit="env", initial=len(done), leave=True)
+                               unit="env", initial=len(results), leave=True)
             try:
-                run_batches(run_environments, (spec,), batches, ex, on_result,
-                            max_pending=4 * n_workers if n_workers > 1 else None)
+                n_pool = pool_size(workers, len(pending)) if n_workers > 1 else 0
+                run_batches(run_environments, (spec,), pending, ex, on_result,
+                            max_pending=4 * n_pool if n_pool else None)
             finally:
                 bar.close()
+        return description
+
+    description = "nothing to compute (all environments resumed)"
+    if batches:
+        description = _with_fresh_pools(run_some, batches, results, workers, spec, ckpt)
     records = [results[i] for i in range(spec.n_environments)]
     timing = _timing(spec, results, todo, len(done), description, bs, len(batches),
                      time.perf_counter() - t0)
     return records, timing
+
+
+def _with_fresh_pools(run_some: Callable[[list[list[int]]], str], batches: list[list[int]],
+                      results: dict[int, Any], workers: int | Executor | None, spec: RunSpec,
+                      ckpt: Checkpoint | None) -> str:
+    """``run_some(batches)``; after a worker died, again on the unfinished batches with a fresh
+    pool, at most :data:`POOL_RETRIES` times (never for a caller's executor)."""
+    pending = batches
+    for attempt in range(POOL_RETRIES + 1):
+        try:
+            return run_some(pending)
+        except BrokenProcessPool as exc:
+            pending = [b for b in pending if b[0] not in results]
+            if isinstance(workers, Executor) or attempt == POOL_RETRIES:
+                raise WorkerCrashError(_crash_message(exc, attempt + 1, workers, spec,
+                                                      len(results), ckpt)) from exc
+            warnings.warn(f"a worker process died ({exc}); running the {len(pending)} "
+                          f"unfinished batch(es) again on a fresh pool (retry {attempt + 1} "
+                          f"of {POOL_RETRIES})", RuntimeWarning, stacklevel=3)
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _crash_message(exc: BaseException, crashes: int, workers: int | Executor | None,
+                   spec: RunSpec, n_finished: int, ckpt: Checkpoint | None) -> str:
+    where = ("in the caller's executor, which cannot be restarted here"
+             if isinstance(workers, Executor) else f"{crashes} times")
+    done = f"{n_finished}/{spec.n_environments} environments finished"
+    kept = (f"{done}, kept in the checkpoint {ckpt.path}: run the same command with --resume "
+            "(API: resume=True) to continue"
+            if ckpt is not None else f"{done} (pass a checkpoint to keep finished work)")
+    return f"a worker process died {where} (killed, or out of memory?: {exc}); {kept}"
 
 
 def run_calibration(
@@ -139,7 +204,7 @@ def run_calibration(
     run holds one certificate per ``N_p`` (``.certificates[N_p]``), the records, the gaps
     (``.gaps()``) and :meth:`~nmpc_gap.calibration.run.CalibrationRun.save`.
     """
-    eps = check_probability("epsilon", epsilon)
+    eps = check_probability("epsilon", epsilon, high_open=True)
     spec_options, execution = split_options(dict(options), "run_calibration")
     spec = make_spec(n_environments, n_samples, **spec_options)
     records, timing = execute(spec, **execution)
@@ -163,7 +228,7 @@ def calibrate(
     n_samples : int
         N_p of the controller (several: :func:`run_calibration`).
     epsilon : float
-        The certified gap holds with probability ``1 - epsilon``.
+        The certified gap holds with probability ``1 - epsilon``; in (0, 1).
     **options
         :class:`~nmpc_gap.calibration.options.CalibrationOptions`: what is computed (``seed``,
         ``states``, ``config``, ``scene_distribution``, ``reference``, ``dense_check``,

@@ -6,17 +6,21 @@ interface. One argument, ``workers``, says where (the scipy convention):
 
 * ``workers=None`` or ``1``: in this process (no pickling, easiest to debug);
 * ``workers=N`` (``-1`` = every CPU this process may use): a
-  :class:`~concurrent.futures.ProcessPoolExecutor`. On Linux its workers are forked (so a plain
-  script needs no ``if __name__ == "__main__"`` guard) right when the pool is opened, before
-  any progress-bar thread exists; elsewhere they are spawned (the guard is then required, as for
-  any process pool). Workers ignore SIGINT, so Ctrl-C is handled once, by the parent, which
-  cancels queued batches and terminates the workers;
+  :class:`~concurrent.futures.ProcessPoolExecutor` of at most N workers: never more than there
+  are batches to run, nor than :data:`CPU_OVERSUBSCRIPTION` times the available CPUs. On Linux
+  its workers are forked (so a plain script needs no ``if __name__ == "__main__"`` guard) right
+  when the pool is opened, before any progress-bar thread exists; elsewhere they are spawned
+  (the guard is then required, as for any process pool). Workers ignore SIGINT, so Ctrl-C is
+  handled once, by the parent, which cancels queued batches and terminates the workers. A
+  worker that dies (killed, out of memory) breaks the pool; the driver re-runs the unfinished
+  batches on a fresh pool, at most :data:`POOL_RETRIES` times, then raises
+  :class:`WorkerCrashError`;
 * ``workers=<Executor>``: any executor you own (a process pool,
   ``dask.distributed.Client(...).get_executor()``, :class:`DaskExecutor`, an MPI pool ...); it
   is used, not shut down.
 
 :class:`DaskExecutor` connects to a Dask distributed scheduler by address (what the CLI's
-``--scheduler ADDRESS`` uses); Dask is imported only then.
+``--scheduler ADDRESS`` uses) within a timeout; Dask is imported only then.
 
 Results are independent of the choice: each environment derives its randomness from
 ``(seed, index)`` alone and results are ordered by index.
@@ -24,26 +28,48 @@ Results are independent of the choice: each environment derives its randomness f
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import multiprocessing
 import os
 import signal
 import sys
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from typing import Any
 
+from nmpc_gap.certify._validation import check_positive_float
+
 __all__ = [
+    "CPU_OVERSUBSCRIPTION",
+    "POOL_RETRIES",
+    "WorkerCrashError",
     "available_cpus",
     "load_average",
     "resolve_workers",
+    "pool_size",
     "worker_count",
     "open_executor",
     "describe_executor",
     "DaskExecutor",
+    "probe_scheduler",
     "run_batches",
     "make_batches",
 ]
+
+CPU_OVERSUBSCRIPTION = 4
+"""A pool made for ``workers=N`` has at most this many workers per available CPU."""
+
+POOL_RETRIES = 2
+"""How many times unfinished batches are re-run on a fresh pool after a worker died."""
+
+
+class WorkerCrashError(ChildProcessError):
+    """A worker process died on every attempt (or in a pool the caller owns): the run stopped.
+
+    Finished batches were handed on (checkpointed) before; the message says how to resume.
+    """
 
 
 def available_cpus() -> int:
@@ -59,18 +85,26 @@ def load_average() -> list[float] | None:
     return list(os.getloadavg()) if hasattr(os, "getloadavg") else None
 
 
-def resolve_workers(workers: int | None) -> int:
-    """``None`` -> 1, ``-1`` -> every available CPU, ``N >= 1`` -> N."""
+def resolve_workers(workers: int | None, *, name: str = "workers") -> int:
+    """``None`` -> 1, ``-1`` -> every available CPU, ``N >= 1`` -> N (``name`` in errors)."""
     if workers is None:
         return 1
     if isinstance(workers, bool) or not isinstance(workers, int):
-        raise TypeError(f"workers must be an integer, None or a concurrent.futures.Executor, "
+        raise TypeError(f"{name} must be an integer, None or a concurrent.futures.Executor, "
                         f"got {workers!r}")
     if workers == -1:
         return available_cpus()
     if workers < 1:
-        raise ValueError(f"workers must be >= 1 or -1 (all CPUs), got {workers}")
+        raise ValueError(f"{name} must be >= 1 or -1 (all CPUs), got {workers}")
     return workers
+
+
+def pool_size(workers: int | None, n_batches: int) -> int:
+    """Processes a pool for ``workers`` gets when it runs ``n_batches`` batches: the request,
+    capped at ``n_batches`` and at :data:`CPU_OVERSUBSCRIPTION` times the available CPUs (at
+    least 1)."""
+    n = resolve_workers(workers)
+    return max(1, min(n, n_batches, CPU_OVERSUBSCRIPTION * available_cpus()))
 
 
 def worker_count(workers: int | Executor | None) -> int:
@@ -112,19 +146,25 @@ def _terminate_pool(pool: ProcessPoolExecutor) -> None:
 
 
 @contextlib.contextmanager
-def open_executor(workers: int | Executor | None = None
+def open_executor(workers: int | Executor | None = None, *, n_batches: int | None = None
                   ) -> Iterator[tuple[Executor | None, str]]:
-    """Yield ``(executor or None for in-process, description)``; a pool made here is cleaned up."""
+    """Yield ``(executor or None for in-process, description)``; a pool made here is cleaned up.
+
+    With ``n_batches``, a pool gets at most that many workers (see :func:`pool_size`).
+    """
     if isinstance(workers, Executor):
         yield workers, describe_executor(workers)
         return
-    n = resolve_workers(workers)
-    if n == 1:
+    requested = resolve_workers(workers)
+    if requested == 1:
         yield None, "serial (in-process)"
         return
+    # a pool even when capped to one worker: a crash in a worker must not end this process
+    n = requested if n_batches is None else pool_size(workers, n_batches)
     pool = _pool(n)
+    capped = "" if n == requested else f", {requested} requested"
     try:
-        yield pool, f"process pool ({n} workers)"
+        yield pool, f"process pool ({n} workers{capped})"
     except BaseException:
         _terminate_pool(pool)
         raise
@@ -139,12 +179,59 @@ def describe_executor(executor: Executor) -> str:
     return f"{type(executor).__name__} (caller's)"
 
 
+async def _identity(address: str, timeout: float) -> Any:
+    from distributed.comm import connect
+
+    comm = await connect(address, timeout=timeout)
+    try:
+        await comm.write({"op": "identity", "reply": True})
+        return await comm.read()
+    finally:
+        comm.abort()
+
+
+def probe_scheduler(address: str, timeout: float) -> None:
+    """Raise :class:`ConnectionError` unless a Dask scheduler answers at ``address`` within
+    ``timeout`` seconds.
+
+    ``dask.distributed.Client`` alone does not bound every failure: a server that accepts and
+    stays silent keeps its handshake waiting, and one that answers something else (a proxy's
+    ``HTTP/1.1 ...`` read as a frame length asks for 3 EiB) fails with a MemoryError. The probe
+    asks for the server's identity on its own event loop, in a thread, with one deadline.
+    """
+    outcome: dict[str, Any] = {}
+
+    def probe() -> None:
+        try:
+            outcome["reply"] = asyncio.run(asyncio.wait_for(_identity(address, timeout),
+                                                            timeout))
+        except BaseException as exc:  # noqa: BLE001 - reported with the address
+            outcome["error"] = exc
+
+    thread = threading.Thread(target=probe, name="nmpc-gap-scheduler-probe", daemon=True)
+    thread.start()
+    thread.join(timeout + 2.0)
+    exc = outcome.get("error")
+    if thread.is_alive() or isinstance(exc, (asyncio.TimeoutError, TimeoutError)):
+        raise ConnectionError(f"no Dask scheduler answered at {address} within {timeout:g} s")
+    if exc is not None:
+        raise ConnectionError(f"no Dask scheduler at {address} "
+                              f"({type(exc).__name__}: {exc})") from None
+    reply = outcome.get("reply")
+    kind = reply.get("type") if isinstance(reply, dict) else None
+    if kind != "Scheduler":
+        raise ConnectionError(f"{address} answered, but it is not a Dask scheduler (identity "
+                              f"{kind or type(reply).__name__!r})")
+
+
 class DaskExecutor(Executor):
     """A Dask distributed cluster as a :class:`concurrent.futures.Executor`.
 
     Connects ``dask.distributed.Client(address)`` and submits through its ``get_executor()``;
     :meth:`shutdown` (or leaving a ``with`` block) closes the client. Needs
-    ``dask[distributed]`` (``pip install 'nmpc-gap[distributed]'``).
+    ``dask[distributed]`` (``pip install 'nmpc-gap[distributed]'``). An address where no Dask
+    scheduler answers within ``timeout`` seconds (nothing listening, or another server) raises
+    :class:`ConnectionError` naming the address.
 
     Example::
 
@@ -152,14 +239,22 @@ class DaskExecutor(Executor):
             run = run_calibration(459, 300, workers=ex)
     """
 
-    def __init__(self, address: str) -> None:
+    def __init__(self, address: str, *, timeout: float = 10.0) -> None:
+        if not isinstance(address, str) or not address:
+            raise TypeError(f"address must be a non-empty string, got {address!r}")
+        timeout = check_positive_float("timeout", timeout)
         try:
             from dask.distributed import Client
         except ImportError as exc:
             raise ValueError("scheduler needs dask[distributed] (pip install "
                              "'nmpc-gap[distributed]')") from exc
         self.address = address
-        self.client = Client(address)
+        probe_scheduler(address, timeout)
+        try:
+            self.client = Client(address, timeout=timeout, set_as_default=False)
+        except Exception as exc:  # noqa: BLE001 - reported with the address
+            raise ConnectionError(f"cannot connect to the Dask scheduler at {address} "
+                                  f"({type(exc).__name__}: {exc})") from None
         self._executor = self.client.get_executor()
 
     @property

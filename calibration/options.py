@@ -32,7 +32,11 @@ class ExecutionOptions(TypedDict, total=False):
 
     workers: int | Executor | None
     """Where batches run (scipy style). An int: ``1`` (default; ``None`` alike) in this process,
-    ``N`` a process pool of N workers, ``-1`` one worker per available CPU. Or any
+    ``N`` a process pool of up to N workers, ``-1`` one worker per available CPU. A pool never
+    has more workers than there are batches to run, nor more than
+    :data:`~nmpc_gap.calibration.executors.CPU_OVERSUBSCRIPTION` (4) per available CPU (so
+    ``workers=1000`` for 4 batches starts 4 processes); a worker that dies is replaced by a
+    fresh pool for the unfinished batches (twice at most). Or any
     :class:`concurrent.futures.Executor` the caller owns (a process pool, ``dask.distributed
     .Client(...).get_executor()``, :class:`~nmpc_gap.calibration.executors.DaskExecutor`); it is
     used, not shut down."""
@@ -43,7 +47,8 @@ class ExecutionOptions(TypedDict, total=False):
     (:class:`~nmpc_gap.calibration.checkpoint.CheckpointError`)."""
 
     resume: bool
-    """Continue from an existing checkpoint (default True); False deletes it first."""
+    """Continue from an existing checkpoint (default True); False deletes it first, once every
+    argument has been checked."""
 
     progress: bool
     """Show a progress bar (default True)."""

@@ -44,6 +44,8 @@ __all__ = [
     "to_jsonable",
     "field_defaults",
     "trusted",
+    "json_source_path",
+    "read_json_file",
 ]
 
 C = TypeVar("C", bound="SerializableCertificate")
@@ -217,18 +219,65 @@ class SerializableCertificate:
 
     @classmethod
     def from_json(cls: type[C], source: str | os.PathLike[str]) -> C:
-        """Load from a JSON file path or a JSON string."""
-        text = str(source)
-        if not text.lstrip().startswith("{"):
-            p = pathlib.Path(source)
-            if not p.exists():
-                raise FileNotFoundError(f"certificate file not found: {p}")
-            text = p.read_text()
+        """Load from a JSON file.
+
+        ``source`` is a path; a ``str`` that names no file and starts with ``{`` is read as
+        JSON text, as :meth:`from_json_text` does (see :func:`json_source_path`). Errors name
+        the file: missing, a directory, not UTF-8 text, not JSON.
+        """
+        path = json_source_path(source)
+        if path is None:
+            return cls.from_json_text(str(source))
+        return cls.from_dict(read_json_file(path, cls.__name__))
+
+    @classmethod
+    def from_json_text(cls: type[C], text: str) -> C:
+        """Load from JSON text (what :meth:`to_json` returns)."""
+        if not isinstance(text, str):
+            raise TypeError(f"text must be a str, got {type(text).__name__}")
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise CertificateError(f"{cls.__name__}: not valid JSON ({exc})") from exc
         return cls.from_dict(data)
+
+
+def json_source_path(source: str | os.PathLike[str]) -> pathlib.Path | None:
+    """The file a ``from_json`` source names, or None when it is JSON text.
+
+    A path object is always a path. A ``str`` is a path when it names an existing file or does
+    not start with ``{`` (after white space); otherwise it is JSON text. So a file called
+    ``{run}.json`` is read as a file, and a mistyped path is reported as a missing file.
+    """
+    if isinstance(source, os.PathLike):
+        return pathlib.Path(source)
+    if not isinstance(source, str):
+        raise TypeError(f"source must be a path or a str, got {type(source).__name__}")
+    if not source.lstrip().startswith("{"):
+        return pathlib.Path(source)
+    try:
+        return pathlib.Path(source) if os.path.isfile(source) else None
+    except (OSError, ValueError):  # JSON text too long or with NUL for a file name
+        return None
+
+
+def read_json_file(path: str | os.PathLike[str], what: str = "record") -> Any:
+    """Parse the JSON file ``path``; every failure names the file (``what`` is the reader)."""
+    p = pathlib.Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"certificate file not found: {p}")
+    if p.is_dir():
+        raise IsADirectoryError(f"{what}: {p} is a directory, not a JSON file")
+    raw = p.read_bytes()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise CertificateError(f"{what}: {p} is not a JSON text file (not UTF-8: byte "
+                               f"{raw[exc.start]:#04x} at offset {exc.start})") from None
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise CertificateError(f"{what}: {p} is not valid JSON ({exc})") from None
 
 
 def field_defaults(cls: type) -> dict[str, Any]:

@@ -28,6 +28,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from nmpc_gap.commands.checks import output_file
+
+    if args.json is not None:  # refused before the benchmark runs, not after
+        output_file("--json", args.json)
     try:
         module = importlib.import_module(TARGETS[args.target])
     except ModuleNotFoundError as exc:

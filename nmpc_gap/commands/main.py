@@ -3,6 +3,11 @@
 Each subcommand lives in ``nmpc_gap.commands.<name>`` and exposes ``register(subparsers)``,
 which adds its parser and sets ``func(args) -> int``. Registering is cheap: heavy imports
 (gymnasium, casadi, matplotlib) happen inside ``func``.
+
+A command checks its arguments (paths with :mod:`nmpc_gap.commands.checks`) before it touches
+a file; :func:`main` prints a refused argument (ValueError, TypeError, OSError, MemoryError) as
+one line ``nmpc-gap <command>: error: ...`` with exit status 2, and a run stopped by dying
+worker processes (ChildProcessError) as one line with exit status 1.
 """
 
 from __future__ import annotations
@@ -14,7 +19,7 @@ from collections.abc import Sequence
 
 from nmpc_gap._version import __version__
 
-SUBCOMMANDS = ("plan", "simulate", "calibrate", "validate", "reproduce", "bench")
+SUBCOMMANDS = ("plan", "simulate", "calibrate", "validate", "reproduce", "bench", "figures")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -43,6 +48,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, TypeError) as exc:
         print(f"nmpc-gap {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except ChildProcessError as exc:  # worker processes kept dying (WorkerCrashError)
+        print(f"nmpc-gap {args.command}: error: {exc}", file=sys.stderr)
+        return 1
     except OSError as exc:  # a path that is a directory, unreadable, read-only, under a file
         where = f": {exc.filename}" if exc.filename else ""
         print(f"nmpc-gap {args.command}: error: {exc.strerror or exc}{where}", file=sys.stderr)

@@ -70,7 +70,7 @@ def test_cli_errors_are_clear(tmp_path, capsys):
     rc = main(["calibrate", "--environments", "3", "--epsilon", "2", "--out", str(tmp_path),
                "--no-progress", "--workers", "1"])
     assert rc == 2
-    assert "epsilon must be in (0, 1]" in capsys.readouterr().err
+    assert "--epsilon must be in (0, 1), got 2.0" in capsys.readouterr().err
 
 
 def test_registration_is_cheap(fresh_imports):
