@@ -162,7 +162,9 @@ def run_episode(
     Parameters
     ----------
     mpc : PercentileMPC
-        The controller; each step calls ``mpc.solve`` with the observation's poses, the
+        The controller; each step calls ``mpc.solve`` with the poses of
+        :meth:`~nmpc_gap.arena.waypoint.PercentileMPC.planning_state` (the environment's exact
+        float64 ``info["agent_state"]`` / ``info["others_state"]``, else the observation's), the
         ``info`` scene and the others' velocities (exactly what ``mpc.act`` does) and this
         episode's generator.
     env : gymnasium.Env
@@ -191,13 +193,15 @@ def run_episode(
     assert isinstance(scene, Scene)
     agent, others = _poses(env)
     start_distance = float(info["distance"])
-    tally = _Tally(scene, nearest_distance(agent, others))
+    start_gap = nearest_distance(agent, others)
+    tally = _Tally(scene, start_gap)
     recorder = EpisodeRecorder(agent, others, start_distance) if record else None
     times: list[float] = []
     steps = 0
     while True:
         t0 = time.perf_counter()
-        sol = mpc.solve(obs["agent"], info["scene"], obs["others"], rng=rng,
+        state, others_now = mpc.planning_state(obs, info)
+        sol = mpc.solve(state, info["scene"], others_now, rng=rng,
                         others_velocity=info.get("others_velocity"))
         times.append(time.perf_counter() - t0)
         obs, _reward, terminated, env_truncated, info = env.step(sol.control)
@@ -229,6 +233,7 @@ def run_episode(
         start_distance=start_distance,
         recording=None if recorder is None else recorder.finish(
             scene, mpc.config, float(env.unwrapped.dt), mpc.certificate),
+        start_contact=start_gap < COLLISION_DISTANCE,
     )
 
 
@@ -237,6 +242,8 @@ def build_controller(
     config: MPCConfig | None = None,
     certificate: CalibrationCertificate | str | Any | None = None,
     env_kwargs: Mapping[str, Any] | None = None,
+    *,
+    verify_key: Any = None,
 ) -> PercentileMPC:
     """The controller :func:`simulate` runs.
 
@@ -244,8 +251,12 @@ def build_controller(
     certificate says (as :meth:`PercentileMPC.from_certificate`); with both, ``config`` must match
     the certificate (otherwise :class:`~nmpc_gap.mpc.certificate.CertificateMismatchError`, a
     ``ValueError``, names the differing fields). Without a certificate the controller's scene
-    distribution is the environment's (from ``env_kwargs``).
+    distribution is the environment's (from ``env_kwargs``). A certificate is loaded with every
+    check of :mod:`nmpc_gap.mpc.certificate`; with ``verify_key`` (a key file path or
+    :class:`~nmpc_gap.mpc.signing.SigningKey`) its signature must verify.
     """
+    if verify_key is not None and certificate is None:
+        raise ValueError("verify_key is given but no certificate to verify")
     if config is not None and not isinstance(config, MPCConfig):
         raise TypeError(f"config must be an MPCConfig, got {type(config).__name__}")
     if certificate is None:
@@ -253,12 +264,12 @@ def build_controller(
         dist = SceneDistribution(**{k: kwargs[k] for k in SCENE_FIELDS if k in kwargs})
         return PercentileMPC(config=config or MPCConfig(), scene_distribution=dist)
     cert = (certificate if isinstance(certificate, CalibrationCertificate)
-            else CalibrationCertificate.from_json(certificate))
+            else CalibrationCertificate.from_json(certificate, verify_key=verify_key))
     if config is None:
         config = MPCConfig(**cert.config["mpc"])
     params = {k: v for k, v in cert.config.get("scene_distribution", {}).items() if k != "kind"}
     mpc = PercentileMPC(config=config, scene_distribution=SceneDistribution(**params))
-    mpc.attach(cert)
+    mpc.attach(cert, verify_key=verify_key)
     return mpc
 
 
@@ -273,6 +284,7 @@ def simulate(
     max_steps: int | None = None,
     progress: bool = True,
     episodes: Sequence[int] | None = None,
+    verify_key: Any = None,
 ) -> SimulationSummary:
     """Run ``n_episodes`` seeded closed-loop episodes and aggregate them.
 
@@ -287,6 +299,8 @@ def simulate(
     certificate : CalibrationCertificate or path, optional
         Calibration certificate to attach; a mismatched one raises a ``ValueError`` naming the
         differing fields.
+    verify_key : key file path or SigningKey, optional
+        The certificate's signature must verify with it (:mod:`nmpc_gap.mpc.signing`).
     env_kwargs : mapping, optional
         Keyword arguments of ``gymnasium.make("nmpc_gap/UnicycleGrid-v0", ...)`` (e.g.
         ``n_others``, ``others_motion``, ``max_episode_steps``).
@@ -305,7 +319,7 @@ def simulate(
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     if mpc is None:
-        mpc = build_controller(config, certificate, env_kwargs)
+        mpc = build_controller(config, certificate, env_kwargs, verify_key=verify_key)
     elif config is not None or certificate is not None:
         raise ValueError("pass either mpc or config/certificate, not both")
     env_kw = dict(env_kwargs or {})

@@ -155,8 +155,12 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     are in the observation), `"distance"` (*S* at the robot), `"barrier"` (*h* at the robot with
     the others' current positions, margin 0.18 m; 4.0 without others), `"others_velocity"`
     (`(n_others, 2)` planar velocities of the uncontrolled robots over the last step, m/s),
-    `"collision"` (`None`, `"obstacle"`, `"workspace"` or `"agent"`), `"reached_goal"` (bool)
-    and `"min_agent_distance"` (distance to the nearest uncontrolled robot, `inf` without any).
+    `"collision"` (`None`, `"obstacle"`, `"workspace"` or `"agent"`), `"reached_goal"` (bool),
+    `"min_agent_distance"` (distance to the nearest uncontrolled robot, `inf` without any), and
+    the exact state the environment integrates: `"agent_state"` (`(3,)` float64 pose, not
+    clipped to W) and `"others_state"` (`(n_others, 3)` float64 poses). The observation rounds
+    poses to float32 (up to ~1e-7 m); `nmpc_gap.PercentileMPC.act` plans from these instead, so
+    a rollout that ends on an obstacle's edge ends there in the environment too.
 
     ## Arguments
 
@@ -177,7 +181,8 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     ```
 
     - `render_mode`: `None`, `"rgb_array"` (480 x 640 x 3 uint8 frames from a standalone
-      matplotlib `Figure` on an Agg canvas) or `"human"` (a pyplot window, redrawn on every
+      matplotlib `Figure` on an Agg canvas: the arena, the robots, the robot's trail of past
+      positions this episode and a legend) or `"human"` (a pyplot window, redrawn on every
       `reset`/`step`; needs an interactive matplotlib backend, shows nothing headless).
     - `n_obstacles=8`, `n_goals=3`, `n_others=1`, `grid_shape=(5, 8)`, `max_tries=10000`,
       `min_separation=0.0`: the scene distribution (`nmpc_gap.arena.scene.SceneDistribution`), the
@@ -262,6 +267,7 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._waypoints: tuple[NDArray[np.float64], NDArray[np.float64] | None,
                                NDArray[np.float64] | None] | None = None
         self._steps = 0
+        self._trail: list[NDArray[np.float64]] = []  # the robot's positions, for render()
         self._renderer: Any = None
         self._window: Any = None
 
@@ -319,6 +325,9 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         Returns:
             The first observation and ``info`` (see the class docstring).
         """
+        if options is not None and not isinstance(options, Mapping):
+            raise TypeError(f"options must be a dict (e.g. {{'scene': Scene}}), got "
+                            f"{type(options).__name__}")
         super().reset(seed=seed)
         options = {} if options is None else dict(options)
         unknown = sorted(set(options) - {"scene"})
@@ -346,6 +355,7 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
 
         self._move_others()
         self._agent = np.asarray(unicycle_step(self._agent, control, self.dt), dtype=np.float64)
+        self._trail.append(self._agent[:2].copy())
         self._steps += 1
         self._distance = self._distance_at(self._agent[:2])
 
@@ -384,10 +394,10 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if self.render_mode == "rgb_array":
             if self._renderer is None:
                 self._renderer = ArenaRenderer()
-            return self._renderer.render(*args, text=text)
+            return self._renderer.render(*args, text=text, trail=np.array(self._trail))
         if self._window is None:
             self._window = HumanWindow(fps=self.metadata["render_fps"])
-        self._window.show(*args, text=text)
+        self._window.show(*args, text=text, trail=np.array(self._trail))
         return None
 
     def close(self) -> None:
@@ -491,6 +501,7 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._distance = self._distance_at(agent[:2])
         self._waypoints = None
         self._steps = 0
+        self._trail = [agent[:2].copy()]
 
     def _distance_at(self, position: NDArray[np.float64]) -> float:
         assert self._field is not None
@@ -552,4 +563,6 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             "collision": collision,
             "reached_goal": bool(reached),
             "min_agent_distance": self._min_agent_distance(),
+            "agent_state": self._agent.copy(),
+            "others_state": self._others.copy(),
         }

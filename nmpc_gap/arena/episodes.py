@@ -15,10 +15,15 @@ then applies the control)
       step ``k`` was feasible — the controller chose a waypoint whose rollout it predicted safe
       and still got hit, its fault;
     * **fallback collision**: the same distance condition at a *fallback* step (no sampled
-      waypoint was feasible, the robot stopped and turned), e.g. an uncontrolled robot, which
-      ignores the controlled one, driving into it or a scene that starts with the robots closer
-      than 0.11 m;
-    * **fallback**: a step at which no sampled waypoint was feasible.
+      waypoint was feasible, the robot applied the safest constant control of
+      :mod:`nmpc_gap.arena.fallback`), e.g. an uncontrolled robot, which ignores the controlled
+      one, driving into it faster than it can back away, or a scene that starts with the robots
+      closer than 0.11 m;
+    * **fallback**: a step at which no sampled waypoint was feasible;
+    * **start contact**: the episode's scene starts with another robot closer than 0.11 m
+      (the paper's scene rules allow it; such a robot collides on the first step whatever the
+      controller does). **Avoidable collisions** are the agent collisions (while feasible or
+      during fallback) of the episodes that did not start in contact.
 
     All counts are computed from the unclipped float64 state (``env.unwrapped.agent_pose`` /
     ``others_poses``), independently of the environment's ``info["collision"]`` (which is
@@ -47,6 +52,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from nmpc_gap.arena.scene import Scene
+from nmpc_gap.arena.unicycle import COLLISION_DISTANCE
 from nmpc_gap.arena.waypoint import MPCConfig
 from nmpc_gap.mpc.solution import MPCSolution
 
@@ -107,6 +113,8 @@ class EpisodeRecording:
         The MPC's penalty cost (waypoints with this cost are infeasible).
     gap_bound, epsilon, confidence : float or None
         From the MPC's attached calibration certificate (Theorem 3), None without one.
+    annulus : (float, float) or None
+        The waypoint annulus radii ``(r_min, r_max)`` around the robot, metres.
     """
 
     scene: Scene
@@ -122,6 +130,7 @@ class EpisodeRecording:
     gap_bound: float | None = None
     epsilon: float | None = None
     confidence: float | None = None
+    annulus: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         t = int(np.shape(self.chosen)[0]) if np.ndim(self.chosen) == 2 else -1
@@ -182,6 +191,8 @@ class EpisodeResult:
         ``S`` at the start.
     recording : EpisodeRecording or None
         Frame data when run with ``record=True``.
+    start_contact : bool
+        The episode started with another robot closer than 0.11 m (a start contact).
     """
 
     index: int | None
@@ -199,6 +210,12 @@ class EpisodeResult:
     min_agent_distance: float
     start_distance: float
     recording: EpisodeRecording | None = None
+    start_contact: bool = False
+
+    @property
+    def avoidable_collisions(self) -> int:
+        """Agent collisions (feasible or fallback) unless the episode started in contact."""
+        return 0 if self.start_contact else self.agent_collisions + self.fallback_collisions
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary of the episode (no timings per step, no recording)."""
@@ -216,6 +233,7 @@ class EpisodeResult:
             "final_distance": _finite_or_none(self.final_distance),
             "min_agent_distance": _finite_or_none(self.min_agent_distance),
             "start_distance": _finite_or_none(self.start_distance),
+            "start_contact": self.start_contact,
         }
 
 
@@ -301,6 +319,8 @@ class SimulationSummary:
     agent_collisions = _EpisodeTotal()
     fallback_collisions = _EpisodeTotal()
     fallbacks = _EpisodeTotal()
+    start_contacts = _EpisodeTotal("start_contact")
+    avoidable_collisions = _EpisodeTotal()
 
     @property
     def mean_steps_to_goal(self) -> float | None:
@@ -327,9 +347,12 @@ class SimulationSummary:
     def to_dict(self, *, per_episode: bool = False) -> dict[str, Any]:
         """JSON-ready summary: the keys of :data:`SUMMARY_KEYS` first, then extras.
 
-        Extras: ``successes``, ``truncations``, ``workspace_exits``, ``terminations`` (count per
-        reason), ``total_steps``, ``mean_final_distance`` and ``failed_episodes`` (index,
-        termination, steps, final distance of every unsuccessful episode), ``seed``, ``config``,
+        Extras: ``successes``, ``truncations``, ``workspace_exits``, ``start_contacts``
+        (episodes that start with robots closer than 0.11 m), ``avoidable_collisions`` (agent
+        collisions in the other episodes), ``terminations`` (count per reason),
+        ``total_steps``, ``mean_final_distance`` and ``failed_episodes`` (index, termination,
+        steps, final distance, fallbacks, start contact of every unsuccessful episode),
+        ``seed``, ``config``,
         ``env_kwargs`` and the certificate's ``gap_bound`` / ``epsilon`` / ``confidence``
         (null without one). ``per_episode=True`` adds ``episodes_detail`` (every episode).
         """
@@ -349,6 +372,8 @@ class SimulationSummary:
             "successes": self.successes,
             "truncations": self.truncations,
             "workspace_exits": self.workspace_exits,
+            "start_contacts": self.start_contacts,
+            "avoidable_collisions": self.avoidable_collisions,
             "terminations": dict(sorted(terminations.items())),
             "total_steps": self.total_steps,
             "mean_final_distance": (float(np.mean([r.final_distance for r in self.results]))
@@ -356,7 +381,7 @@ class SimulationSummary:
             "failed_episodes": [
                 {"index": r.index, "termination": r.termination, "steps": r.steps,
                  "final_distance": _finite_or_none(r.final_distance),
-                 "fallbacks": r.fallbacks}
+                 "fallbacks": r.fallbacks, "start_contact": r.start_contact}
                 for r in self.failures()
             ],
             "seed": self.seed,
@@ -387,6 +412,9 @@ class SimulationSummary:
             f"collisions:          {self.obstacle_entries} obstacle entries, "
             f"{self.workspace_exits} workspace exits, {self.agent_collisions} agent collisions "
             f"while feasible, {self.fallback_collisions} during fallback",
+            f"start contacts:      {self.start_contacts} episodes start with robots closer than "
+            f"{COLLISION_DISTANCE:.2f} m; {self.avoidable_collisions} agent collisions in the "
+            "other episodes",
             "mean steps to goal:  " + ("n/a" if steps is None else
                                        f"{steps:.1f} ({steps * self.config.dt:.2f} s)"),
             f"step solve time:     p50 {ms(t['p50'])} ms, p95 {ms(t['p95'])} ms, "
@@ -455,4 +483,5 @@ class EpisodeRecorder:
             dt=float(dt),
             infeasible_cost=float(config.infeasible_cost),
             **certificate_fields(certificate),
+            annulus=(float(config.r_min), float(config.r_max)),
         )

@@ -19,10 +19,18 @@ and a fresh random choice each step can make the robot chatter at the goal's edg
 are resolved by preferring the waypoint nearest to the centre of a goal cell
 (:meth:`WaypointProblem.tie_break`), which pulls the robot into the goal.
 
-Fallback: when every sampled waypoint is infeasible the controller returns the documented safe
-action "stop and turn" — ``v = 0`` and ``omega = config.fallback_turn_rate`` — flagged
-``MPCSolution.fallback = True``. Standing still cannot drive the robot into an obstacle or out of
-``W``; turning changes the heading so the next step's rollouts differ.
+Fallback: when every sampled waypoint is infeasible the controller returns the safest constant
+control (:meth:`WaypointProblem.fallback_control`, :mod:`nmpc_gap.arena.fallback`), flagged
+``MPCSolution.fallback = True``: of 26 fixed candidates ``(v, omega)`` held over the horizon, the
+one that never enters an obstacle or leaves ``W`` and maximises the smallest barrier value ``h``
+against the others' predicted positions; ties go to "stop and turn" (``v = 0``,
+``omega = config.fallback_turn_rate``), then to the smaller ``|v|``. So the robot backs away from
+an approaching robot instead of waiting for it, and stops and turns when nothing is safer.
+
+State: :meth:`PercentileMPC.act` plans from the environment's exact float64 state
+(``info["agent_state"]``, ``info["others_state"]``) when ``info`` has it, else from the float32
+observation; rounding a pose to float32 moves it by up to ~1e-7 m, enough for a rollout that
+stops on an obstacle's edge to end inside it.
 """
 
 from __future__ import annotations
@@ -38,6 +46,7 @@ import numpy as np
 
 from nmpc_gap._version import __version__
 from nmpc_gap.arena.distance_field import DistanceField, distance_field
+from nmpc_gap.arena.fallback import fallback_controls, safest_control
 from nmpc_gap.arena.grid import EDGE_TOLERANCE, WORKSPACE_HIGH, WORKSPACE_LOW
 from nmpc_gap.arena.scene import Scene, SceneDistribution, barrier
 from nmpc_gap.arena.unicycle import DT, U_HIGH, U_LOW, lyapunov_rollout
@@ -49,7 +58,7 @@ from nmpc_gap.certify._validation import (
 )
 from nmpc_gap.certify.percentile import percentile_minimize
 from nmpc_gap.certify.spaces import Annulus
-from nmpc_gap.mpc.certificate import CalibrationCertificate, config_hash
+from nmpc_gap.mpc.certificate import CalibrationCertificate, KeySource, config_hash
 from nmpc_gap.mpc.solution import MPCSolution
 
 __all__ = [
@@ -140,7 +149,8 @@ class MPCConfig:
     """How other agents move during the rollout: "static" (the paper) or "constant_velocity"."""
 
     fallback_turn_rate: float = 1.0
-    """Angular velocity (rad/s) of the "stop and turn" fallback when no waypoint is feasible."""
+    """Angular velocity (rad/s) of the "stop and turn" fallback candidate, the one preferred on
+    ties when no waypoint is feasible (see :mod:`nmpc_gap.arena.fallback`)."""
 
     def __post_init__(self) -> None:
         check_positive_int("n_samples", self.n_samples)
@@ -304,6 +314,19 @@ class WaypointProblem:
                        self.config.infeasible_cost, out)  # fmt: skip
         return out
 
+    def fallback_control(self) -> np.ndarray:
+        """The safest constant control ``(v, omega)`` for when no waypoint is feasible.
+
+        :func:`~nmpc_gap.arena.fallback.safest_control` over
+        :func:`~nmpc_gap.arena.fallback.fallback_controls` with this problem's horizon, time
+        step, barrier margin and predicted other-agent positions :attr:`others_trajectory`.
+        """
+        c = self.config
+        controls = fallback_controls(c.fallback_turn_rate)
+        best, _ = safest_control(self.scene, self.state, self.others_trajectory, controls,
+                                 dt=c.dt, margin=c.barrier_margin)
+        return controls[best].copy()
+
     def tie_break(self, waypoints: np.ndarray) -> np.ndarray:
         """Score among exactly tied costs: distance to the nearest goal-cell centre."""
         d = waypoints[:, None, :] - self._layout.goal_centres[None, :, :]
@@ -373,11 +396,22 @@ class PercentileMPC:
     def config_hash(self) -> str:
         return config_hash(self.configuration())
 
-    def attach(self, certificate: CalibrationCertificate | str | os.PathLike[str]) -> None:
-        """Attach a calibration certificate (object or JSON path); refuse a mismatched one."""
+    def attach(self, certificate: CalibrationCertificate | str | os.PathLike[str], *,
+               verify_key: KeySource | None = None) -> None:
+        """Attach a calibration certificate (object or JSON path); refuse a mismatched one.
+
+        A path is loaded with every check of :mod:`nmpc_gap.mpc.certificate` (recomputed
+        fields, ``gaps.npz`` beside it, content digest); an object gets the recomputation
+        checks. With ``verify_key`` (a key file path, :class:`~nmpc_gap.mpc.signing.SigningKey`
+        or HMAC secret bytes) the certificate must carry a signature that verifies.
+        """
         cert = certificate
         if not isinstance(cert, CalibrationCertificate):
-            cert = CalibrationCertificate.from_json(certificate)
+            cert = CalibrationCertificate.from_json(certificate, verify_key=verify_key)
+        else:
+            cert.check_consistent()
+            if verify_key is not None:
+                cert.verify(verify_key)
         cert.check_usable()
         cert.check_matches(self.configuration())
         self.certificate = cert
@@ -390,9 +424,11 @@ class PercentileMPC:
         scene_distribution: SceneDistribution | None = None,
         rng: Any = None,
         kernel: str = "auto",
+        verify_key: KeySource | None = None,
     ) -> PercentileMPC:
-        """Controller configured as the certificate says (checked against the hash)."""
-        cert = CalibrationCertificate.from_json(path)
+        """Controller configured as the certificate says (checked as :meth:`attach` does;
+        ``verify_key``: the signature must verify)."""
+        cert = CalibrationCertificate.from_json(path, verify_key=verify_key)
         cfg = MPCConfig(**cert.config["mpc"])
         params = {k: v for k, v in cert.config["scene_distribution"].items() if k != "kind"}
         dist = scene_distribution or SceneDistribution(**params)
@@ -429,7 +465,7 @@ class PercentileMPC:
             control = prob.control(waypoint)
         else:
             waypoint = prob.state[:2].copy()
-            control = np.array([0.0, self.config.fallback_turn_rate])
+            control = prob.fallback_control()
         cert = self.certificate
         sol = MPCSolution(
             waypoint=waypoint,
@@ -445,16 +481,33 @@ class PercentileMPC:
         self.last_solution = sol
         return sol
 
-    def act(self, observation: dict[str, Any], info: dict[str, Any]) -> np.ndarray:
-        """Control for a ``nmpc_gap/UnicycleGrid-v0`` observation and its ``info``."""
+    @staticmethod
+    def planning_state(
+        observation: dict[str, Any], info: dict[str, Any]
+    ) -> tuple[Any, Any]:
+        """``(agent pose, others' poses)`` to plan from: the environment's exact float64
+        ``info["agent_state"]`` / ``info["others_state"]`` where present, else the (float32)
+        ``observation["agent"]`` / ``observation["others"]``."""
         try:
-            scene = info["scene"]
-            state = observation["agent"]
-            others = observation["others"]
+            state = info["agent_state"] if "agent_state" in info else observation["agent"]
+            others = info["others_state"] if "others_state" in info else observation["others"]
         except (KeyError, TypeError):
             raise ValueError(
                 "act needs the environment's observation (keys 'agent', 'others') "
                 "and info (key 'scene')"
             ) from None
+        return state, others
+
+    def act(self, observation: dict[str, Any], info: dict[str, Any]) -> np.ndarray:
+        """Control for a ``nmpc_gap/UnicycleGrid-v0`` observation and its ``info``, planned from
+        :meth:`planning_state` (the exact state in ``info`` when the environment provides it)."""
+        try:
+            scene = info["scene"]
+        except (KeyError, TypeError):
+            raise ValueError(
+                "act needs the environment's observation (keys 'agent', 'others') "
+                "and info (key 'scene')"
+            ) from None
+        state, others = self.planning_state(observation, info)
         vel = info.get("others_velocity")
         return self.solve(state, scene, others, others_velocity=vel).control

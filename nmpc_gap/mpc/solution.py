@@ -13,20 +13,24 @@ __all__ = ["MPCSolution"]
 
 @dataclass(frozen=True, eq=False)
 class MPCSolution:
-    """One control step of :class:`PercentileMPC`.
+    """One control step of :class:`SamplingMPC` or of its arena preset :class:`PercentileMPC`.
 
     Attributes
     ----------
-    waypoint : ndarray (2,)
-        Chosen waypoint ``w*_k`` (the robot's own position for a fallback).
-    control : ndarray (2,)
-        Input ``(v, omega)`` to apply, inside ``U``.
+    waypoint : ndarray (dz,)
+        The chosen decision ``Z*`` (also :attr:`decision`): for the arena preset the waypoint
+        ``w*_k`` (the robot's own position for a fallback), for control-sequence sampling the
+        sequence ``u_0 .. u_{H-1}``.
+    control : ndarray (nu,)
+        Input to apply, ``u_0`` of the decision (for the preset ``(v, omega)`` inside ``U``).
     cost : float
         ``J(w*)`` (``infeasible_cost`` when no sample was feasible).
     feasible : bool
         Whether ``w*`` satisfies the rollout constraints.
     fallback : bool
-        True when no sampled waypoint was feasible and "stop and turn" was returned.
+        True when no sampled waypoint was feasible and the controller's fallback action was
+        returned instead (for the waypoint MPC: the safest of a fixed set of constant controls,
+        "stop and turn" on ties; :mod:`nmpc_gap.arena.fallback`).
     result : PercentileResult
         The sampled waypoints and their costs (``I_1``).
     gap_bound, epsilon, confidence : float or None
@@ -43,3 +47,8 @@ class MPCSolution:
     gap_bound: float | None = None
     epsilon: float | None = None
     confidence: float | None = None
+
+    @property
+    def decision(self) -> np.ndarray:
+        """The chosen decision ``Z*``: the same array as :attr:`waypoint`."""
+        return self.waypoint

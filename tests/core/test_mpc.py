@@ -6,8 +6,16 @@ import numpy as np
 import pytest
 
 from nmpc_gap import CertificateError
+from nmpc_gap.arena.fallback import fallback_controls, safest_control
 from nmpc_gap.arena.scene import Scene, SceneDistribution, barrier, sample_scene
-from nmpc_gap.arena.unicycle import U_HIGH, U_LOW, lyapunov_control, lyapunov_rollout
+from nmpc_gap.arena.unicycle import (
+    COLLISION_DISTANCE,
+    U_HIGH,
+    U_LOW,
+    lyapunov_control,
+    lyapunov_rollout,
+    unicycle_step,
+)
 from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC, WaypointProblem
 from nmpc_gap.mpc.certificate import CalibrationCertificate, CertificateMismatchError, config_hash
 
@@ -69,13 +77,132 @@ def test_solve_returns_best_feasible_waypoint_and_clipped_control():
 
 
 def test_fallback_when_nothing_is_feasible():
-    # another agent sits on top of the robot: every rollout violates the 0.18 m margin
+    # another agent sits on top of the robot: every rollout violates the 0.18 m margin; the
+    # fallback backs straight away from it (issue 14: no longer a fixed "stop and turn")
     scene = Scene(
         obstacles=((0, 0),), goals=((4, 7),), agent=(0.0, 0.0, 0.0), others=((0.01, 0.0, 0.0),)
     )
     sol = PercentileMPC(rng=0).solve(scene.agent, scene)
     assert sol.fallback and not sol.feasible and sol.cost == 100.0
-    np.testing.assert_array_equal(sol.control, [0.0, MPCConfig().fallback_turn_rate])
+    np.testing.assert_array_equal(sol.control, [-0.2, 0.0])
+    np.testing.assert_array_equal(sol.waypoint, scene.agent[:2])
+
+
+def _fallback_scores(prob: WaypointProblem) -> tuple[np.ndarray, np.ndarray]:
+    controls = fallback_controls(prob.config.fallback_turn_rate)
+    _, score = safest_control(prob.scene, prob.state, prob.others_trajectory, controls,
+                              dt=prob.config.dt, margin=prob.config.barrier_margin)
+    return controls, score
+
+
+def _min_distance(prob: WaypointProblem, control) -> float:
+    x = np.array(prob.state)
+    dist = []
+    for j in range(prob.config.horizon):
+        x = unicycle_step(x, control)
+        dist.append(np.min(np.linalg.norm(prob.others_trajectory[j] - x[:2], axis=1)))
+    return float(min(dist))
+
+
+def test_fallback_escapes_a_robot_approaching_head_on():
+    # the other robot 0.16 m ahead drives at the robot at 0.4 m/s (constant-velocity prediction):
+    # standing still it is within the collision distance 0.11 m after 5 steps, backing away not
+    scene = Scene(obstacles=((0, 0),), goals=((4, 7),), agent=(-0.6, 0.0, 0.0),
+                  others=((-0.44, 0.0, np.pi),))
+    cfg = MPCConfig(others_prediction="constant_velocity")
+    prob = WaypointProblem(scene, scene.agent, config=cfg, others_velocity=[[-0.4, 0.0]])
+    sol = PercentileMPC(cfg, rng=0).solve(scene.agent, scene, others_velocity=[[-0.4, 0.0]])
+    assert sol.fallback
+    stop = [0.0, cfg.fallback_turn_rate]
+    assert _min_distance(prob, stop) < COLLISION_DISTANCE
+    assert _min_distance(prob, sol.control) > COLLISION_DISTANCE
+    np.testing.assert_array_equal(sol.control, prob.fallback_control())
+    np.testing.assert_array_equal(sol.control, [-0.2, 0.0])
+    controls, score = _fallback_scores(prob)
+    chosen = np.flatnonzero((controls == sol.control).all(axis=1))[0]
+    assert score[chosen] == score.max() > score[0]
+
+
+def test_fallback_stays_stop_and_turn_when_nothing_is_better():
+    # squeezed between two robots 0.15 m ahead and behind: every motion gets nearer to one
+    turn = -0.5
+    cfg = MPCConfig(fallback_turn_rate=turn)
+    scene = Scene(obstacles=((0, 0),), goals=((4, 7),), agent=(-0.6, 0.0, 0.0),
+                  others=((-0.45, 0.0, 0.0), (-0.75, 0.0, 0.0)))
+    sol = PercentileMPC(cfg, rng=0).solve(scene.agent, scene)
+    assert sol.fallback
+    np.testing.assert_array_equal(sol.control, [0.0, turn])
+    # facing an obstacle 1 cm ahead with a robot 0.15 m behind: forward enters the obstacle,
+    # backward nears the robot
+    wall = Scene(obstacles=((2, 4),), goals=((4, 7),), agent=(-0.01, 0.0, 0.0),
+                 others=((-0.16, 0.0, 0.0),))
+    prob = WaypointProblem(wall, wall.agent, config=cfg)
+    controls, score = _fallback_scores(prob)
+    assert np.all(score[controls[:, 0] > 0] == -np.inf)
+    np.testing.assert_array_equal(prob.fallback_control(), [0.0, turn])
+    # no other robot: the barrier is constant, every admissible candidate ties
+    alone = WaypointProblem(wall, wall.agent, np.zeros((0, 2)), config=cfg)
+    np.testing.assert_array_equal(alone.fallback_control(), [0.0, turn])
+
+
+def test_fallback_never_enters_an_obstacle_or_leaves_w():
+    # random scenes, the robot within 3 cm of an obstacle or of W's edge with random heading and
+    # two others 0.11-0.2 m away: the chosen constant control's rollout stays free, and it
+    # scores the best of the candidates
+    g = np.random.default_rng(3)
+    dist = SceneDistribution(n_others=2)
+    near = np.array([[0.03, 0.0], [-0.03, 0.0], [0.0, 0.03], [0.0, -0.03]])
+    tested = 0
+    while tested < 60:
+        scene = dist.sample(g)
+        p = g.uniform([-1.6, -1.2], [1.6, 1.2])
+        probes = p + near
+        if scene.in_obstacle(p) or not (scene.in_obstacle(probes).any()
+                                         or not scene.in_workspace(probes).all()):
+            continue
+        angles = g.uniform(0, 2 * np.pi, 2)
+        others = p + g.uniform(0.11, 0.2, (2, 1)) * np.column_stack([np.cos(angles),
+                                                                     np.sin(angles)])
+        state = (*p, g.uniform(0, 2 * np.pi))
+        prob = WaypointProblem(scene, state, others)
+        u = prob.fallback_control()
+        x = np.array(state)
+        for _ in range(prob.config.horizon):
+            x = unicycle_step(x, u)
+            assert scene.in_workspace(x[:2]) and not scene.in_obstacle(x[:2])
+        controls, score = _fallback_scores(prob)
+        assert score[(controls == u).all(axis=1)].max() == score.max()
+        tested += 1
+
+
+def test_fallback_candidates():
+    c = fallback_controls(0.7)
+    assert c.shape == (26, 2)
+    np.testing.assert_array_equal(c[0], [0.0, 0.7])
+    assert (c >= U_LOW).all() and (c <= U_HIGH).all()
+    assert len({tuple(row) for row in c[1:]}) == 25
+    with pytest.raises(ValueError, match="turn_rate must be in"):
+        fallback_controls(4.0)
+
+
+def test_act_plans_from_the_exact_state_in_info():
+    scene = sample_scene(5)
+    agent = np.array(scene.agent)
+    obs = {"agent": agent.astype(np.float32), "others": np.array(scene.others, np.float32)}
+    # info's exact state differs from the observation (here: turned by pi, others elsewhere)
+    exact = agent + [0.0, 0.0, np.pi]
+    others = np.array(scene.others) + [0.3, 0.0, 0.0]
+    info = {"scene": scene, "agent_state": exact, "others_state": others}
+    u = PercentileMPC(rng=0).act(obs, info)
+    np.testing.assert_array_equal(u, PercentileMPC(rng=0).solve(exact, scene, others).control)
+    assert not np.allclose(u, PercentileMPC(rng=0).solve(obs["agent"], scene,
+                                                         obs["others"]).control)
+    # without the exact state, the observation is used
+    u_obs = PercentileMPC(rng=0).act(obs, {"scene": scene})
+    np.testing.assert_array_equal(
+        u_obs, PercentileMPC(rng=0).solve(obs["agent"], scene, obs["others"]).control)
+    with pytest.raises(ValueError, match="act needs"):
+        PercentileMPC().act({"agent": obs["agent"]}, {"scene": scene})
 
 
 def test_ties_on_goal_plateau_prefer_goal_centre():

@@ -12,7 +12,7 @@ import pytest
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-from nmpc_gap.arena.episodes import SUMMARY_KEYS, EpisodeResult  # noqa: E402
+from nmpc_gap.arena.episodes import SUMMARY_KEYS, EpisodeResult, SimulationSummary  # noqa: E402
 from nmpc_gap.arena.scene import Scene  # noqa: E402
 from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC  # noqa: E402
 from nmpc_gap.commands.main import main  # noqa: E402
@@ -77,6 +77,13 @@ def test_determinism_and_order_independence(summary3):
     other = simulate(3, seed=1, progress=False)
     assert [r.start_distance for r in other.results] != [r.start_distance
                                                           for r in summary3.results]
+
+
+def test_episodes_without_fallback_are_unchanged(summary3):
+    # step counts of seed 0's first episodes, identical before and after issue 14 (new fallback,
+    # planning from the exact state): none of them falls back
+    assert [(r.steps, r.termination, r.fallbacks) for r in summary3.results] == [
+        (453, "goal", 0), (403, "goal", 0), (107, "goal", 0)]
 
 
 def test_episode_does_not_depend_on_controller_rng():
@@ -148,6 +155,65 @@ def test_agent_collision_split_by_feasibility():
     env.close()
     assert (r.termination, r.steps, r.fallbacks, r.fallback_collisions, r.agent_collisions) == (
         "agent", 1, 1, 1, 0)
+
+
+class _StopAndTurn(PercentileMPC):
+    """The fallback before issue 14: a fixed "stop and turn" whenever nothing is feasible."""
+
+    def solve(self, *args, **kwargs):
+        sol = super().solve(*args, **kwargs)
+        if not sol.fallback:
+            return sol
+        return dataclasses.replace(sol, control=np.array([0.0, self.config.fallback_turn_rate]))
+
+
+def test_fallback_escapes_a_robot_driving_at_it():
+    # the other robot starts 0.15 m ahead in the same cell, facing the robot, and drives to the
+    # cell's centre, where the robot stands: nothing is feasible (h < 0), standing still collides
+    scene = Scene(_OBSTACLES, _GOALS, agent=(-0.6, 0.0, 0.0), others=((-0.45, 0.0, np.pi),))
+    env = make_env()
+    still = run_episode(_StopAndTurn(), env, seed=0, scene=scene, max_steps=60)
+    assert (still.termination, still.fallback_collisions, still.start_contact) == (
+        "agent", 1, False)
+    escape = run_episode(PercentileMPC(), env, seed=0, scene=scene, max_steps=60)
+    env.close()
+    assert escape.fallbacks >= 1 and escape.termination == "truncated"
+    assert escape.agent_collisions == escape.fallback_collisions == 0
+    assert escape.min_agent_distance == pytest.approx(0.15)  # it never got nearer
+
+
+def test_start_contacts_are_counted_apart():
+    start = (-0.6, 0.0, 0.0)
+    env = make_env(others_motion="static")
+    overlap = Scene(_OBSTACLES, _GOALS, agent=start, others=((-0.55, 0.0, 0.0),))
+    contact = run_episode(PercentileMPC(), env, seed=0, scene=overlap)
+    near = Scene(_OBSTACLES, _GOALS, agent=start, others=((-0.45, 0.0, np.pi),))
+    forced = run_episode(_Forced([0.2, 0.0]), env, seed=0, scene=near, index=1)
+    env.close()
+    assert contact.start_contact and contact.fallback_collisions == 1
+    assert contact.avoidable_collisions == 0 and contact.to_dict()["start_contact"] is True
+    assert not forced.start_contact and forced.agent_collisions == 1
+    assert forced.avoidable_collisions == 1
+    summary = SimulationSummary(results=(contact, forced), seed=0, config=MPCConfig())
+    d = summary.to_dict()
+    assert (d["start_contacts"], d["avoidable_collisions"]) == (1, 1)
+    assert [e["start_contact"] for e in d["failed_episodes"]] == [True, False]
+    assert "start contacts:      1 episodes" in summary.format()
+    assert "1 agent collisions in the other episodes" in summary.format()
+
+
+@pytest.mark.parametrize(("seed", "episode", "before"), [
+    (12345, 16, "obstacle"),  # planned from float32, ended 7.3e-9 m inside an obstacle
+    (1, 97, "workspace"),  # planned from float32, left W by 1.4e-8 m
+    (12345, 19, "agent"),  # stood still for 129 fallback steps while the other closed in
+    (12345, 125, "agent"),
+    (777, 42, "agent"),
+])
+def test_issue_14_episodes_reach_the_goal(seed, episode, before):
+    r = simulate(200, seed, progress=False, episodes=[episode]).results[0]
+    assert r.termination == "goal", (before, r.to_dict())
+    assert r.obstacle_entries == r.workspace_exits == 0
+    assert r.agent_collisions == r.fallback_collisions == 0
 
 
 # -------------------------------------------------------------------- reliability
@@ -225,7 +291,7 @@ def test_cli_gif(tmp_path, capsys):
 
 def _certificate(tmp_path, mpc: PercentileMPC):
     cfg = mpc.configuration()
-    cert = CalibrationCertificate(bound=0.03, epsilon=0.01, confidence=0.99,
+    cert = CalibrationCertificate(bound=0.03, epsilon=0.01, confidence=1 - 0.99**459,
                                   n_environments=459, n_samples=mpc.config.n_samples,
                                   config_hash=config_hash(cfg), config=cfg)
     path = tmp_path / "cert.json"

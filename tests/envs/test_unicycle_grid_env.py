@@ -216,6 +216,22 @@ def test_observation_matches_scene_and_info():
     assert info["distance"] == pytest.approx(0.2, abs=0.05)  # 0.2 m east of goal cell (2, 2)
 
 
+def test_info_has_the_exact_float64_state():
+    env = UnicycleGridEnv(n_others=2)
+    obs, info = env.reset(seed=3)
+    for _ in range(5):
+        for key, pose, shape in (("agent_state", env.agent_pose, (3,)),
+                                 ("others_state", env.others_poses, (2, 3))):
+            assert info[key].dtype == np.float64 and info[key].shape == shape
+            np.testing.assert_array_equal(info[key], pose)
+        np.testing.assert_array_equal(obs["agent"], info["agent_state"].astype(np.float32))
+        assert not np.array_equal(obs["agent"].astype(np.float64), info["agent_state"])
+        info["agent_state"][0] += 1.0  # a copy: the environment's state is untouched
+        assert env.agent_pose[0] != info["agent_state"][0]
+        obs, _, terminated, _, info = env.step(np.array([0.05, 0.3]))
+        assert not terminated
+
+
 def test_scene_option_accepts_dict_and_rejects_mismatch():
     env = UnicycleGridEnv()
     scene = make_scene()
