@@ -20,7 +20,8 @@ The modules, one job each: :mod:`.spec` (run spec and seeding), :mod:`.options` 
 options), :mod:`.environments` (per-environment work), :mod:`.aggregate` (figures and
 certificates), :mod:`.run` (the run object and its files), :mod:`.driver` (batches, checkpoint,
 progress; :func:`calibrate`), :mod:`.validation`, :mod:`.reference` and :mod:`.nlp` (the
-reference optimum), :mod:`.checkpoint`, :mod:`.executors`, :mod:`.plots`, :mod:`.bounds_provider`
+reference optimum), :mod:`.checkpoint`, :mod:`.executors`, :mod:`.plots` and :mod:`.summary_plot`,
+:mod:`.bounds_provider`
 (the NMPC gap pool of ``nmpc-gap reproduce bounds``).
 
 CasADi, Gymnasium, Dask and matplotlib are imported only when needed; importing this package
@@ -64,6 +65,7 @@ if TYPE_CHECKING:  # pragma: no cover
         dense_check,
         reference_optimum,
     )
+    from nmpc_gap.calibration.summary_plot import plot_calibration_summary
 
 _LAZY = {
     "bounds_data": "bounds_provider",
@@ -76,6 +78,7 @@ _LAZY = {
     "plot_gap_distribution": "plots",
     "plot_validation": "plots",
     "plot_calibration": "plots",
+    "plot_calibration_summary": "summary_plot",
 }
 
 __all__ = [
@@ -97,6 +100,7 @@ __all__ = [
     "clopper_pearson",
     "dense_check",
     "plot_calibration",
+    "plot_calibration_summary",
     "plot_gap_distribution",
     "plot_validation",
     "reference_optimum",

@@ -21,12 +21,14 @@ from nmpc_gap._version import __version__
 from nmpc_gap.calibration.spec import RunSpec
 from nmpc_gap.certify.binomial import clopper_pearson_upper
 from nmpc_gap.certify.repeated import RepeatedGapCertificate
-from nmpc_gap.mpc.certificate import CalibrationCertificate, config_hash
+from nmpc_gap.mpc.certificate import CalibrationCertificate, config_hash, gaps_digest
 
 __all__ = [
     "DENSE_THRESHOLD",
     "DENSE_TARGET",
     "IPOPT_SUCCESS",
+    "QUANTILE_METHOD",
+    "gap_quantile",
     "split_records",
     "gap_summary",
     "reference_figures",
@@ -56,11 +58,24 @@ def split_records(records: Sequence[dict[str, Any]]
     return ok, failed
 
 
+QUANTILE_METHOD = "higher"
+"""The one empirical-quantile definition of the package (``numpy.quantile(..., method=)``):
+``"higher"`` is an observed gap, the smallest order statistic at or above the interpolated
+quantile. The certificates' ``gap_summary``, the validation cutoff and the plots all use it."""
+
+
+def gap_quantile(g: Any, q: Any) -> Any:
+    """Empirical ``q`` quantile(s) of the gaps ``g`` (``numpy.quantile``, method
+    :data:`QUANTILE_METHOD`)."""
+    return np.quantile(np.asarray(g, dtype=float), q, method=QUANTILE_METHOD)
+
+
 def gap_summary(g: np.ndarray) -> dict[str, Any]:
-    """Count, mean, median, 90 / 99 % quantiles, maximum and zeros of the gaps ``g``."""
+    """Count, mean, median, 90 / 99 % quantiles (:func:`gap_quantile`), maximum and zeros of
+    the gaps ``g``."""
     if g.size == 0:
         return {"n": 0}
-    q = np.quantile(g, [0.5, 0.9, 0.99])
+    q = gap_quantile(g, [0.5, 0.9, 0.99])
     return {
         "n": int(g.size),
         "mean": float(g.mean()),
@@ -212,5 +227,6 @@ def build_certificates(spec: RunSpec, records: Sequence[dict[str, Any]], epsilon
             gap_summary=_gap_summary_of(spec, ok, k, gaps, len(failed)),
             reference=reference_figures(records, k, spec),
             timing=dict(timing),
+            gaps_digest=gaps_digest([r["gap"][k] if r.get("ok") else np.nan for r in records]),
         )
     return out

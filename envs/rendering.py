@@ -1,6 +1,8 @@
 """Frames of the robot arena for the environment's ``render()``: arrays and a window.
 
-The drawing itself is :func:`nmpc_gap.arena.drawing.draw_arena`; here it is put on a canvas:
+The drawing itself is :func:`nmpc_gap.arena.drawing.draw_arena` (with the robot's trail of past
+positions) under a legend strip (:func:`~nmpc_gap.arena.drawing.legend_handles`, entries for what
+the frame shows); here it is put on a canvas:
 
 - :class:`ArenaRenderer` owns a standalone :class:`matplotlib.figure.Figure` on a
   ``FigureCanvasAgg`` and turns frames into ``uint8`` arrays of shape ``(height, width, 3)``;
@@ -21,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from nmpc_gap.arena.drawing import draw_arena
+from nmpc_gap.arena.drawing import COST_CMAP, draw_arena, legend_handles
 from nmpc_gap.arena.scene import Scene
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
@@ -35,6 +37,26 @@ __all__ = [
 ]
 
 
+LEGEND_HEIGHT = 0.09
+"""Share of the frame's height under the arena that holds the legend (two rows)."""
+
+
+def _legend(figure: Figure, others: ArrayLike | None, waypoints: ArrayLike | None,
+            chosen: ArrayLike | None, trail: ArrayLike | None, fontsize: float) -> None:
+    """Replace the figure's legend by one for what this frame shows."""
+    from matplotlib import colormaps
+
+    for old in list(figure.legends):
+        old.remove()
+    handles = legend_handles(others=others is not None and np.size(others) > 0,
+                             trail=trail is not None, samples=waypoints is not None,
+                             chosen=chosen is not None,
+                             cost_color=colormaps[COST_CMAP](0.5))
+    figure.legend(handles=handles, loc="lower center", ncol=(len(handles) + 1) // 2,
+                  fontsize=fontsize, frameon=False, borderaxespad=0.2, columnspacing=1.0,
+                  handletextpad=0.4, labelspacing=0.2)
+
+
 class ArenaRenderer:
     """Renders arena frames to ``uint8`` RGB arrays with a standalone Agg figure (no pyplot).
 
@@ -44,9 +66,11 @@ class ArenaRenderer:
         width: frame width in pixels.
         height: frame height in pixels.
         dpi: figure resolution (changes line widths / font sizes relative to the frame).
+        legend: draw a legend strip under the arena (:data:`LEGEND_HEIGHT` of the frame).
     """
 
-    def __init__(self, width: int = 640, height: int = 480, dpi: int = 100) -> None:
+    def __init__(self, width: int = 640, height: int = 480, dpi: int = 100,
+                 legend: bool = True) -> None:
         from matplotlib.backends.backend_agg import FigureCanvasAgg
         from matplotlib.figure import Figure
 
@@ -56,15 +80,21 @@ class ArenaRenderer:
         self.height = int(height)
         self.figure: Figure = Figure(figsize=(self.width / dpi, self.height / dpi), dpi=dpi)
         self.canvas = FigureCanvasAgg(self.figure)
-        self.ax: Axes = self.figure.add_axes((0.0, 0.0, 1.0, 1.0))
+        self.legend = bool(legend)
+        bottom = LEGEND_HEIGHT if self.legend else 0.0
+        self.ax: Axes = self.figure.add_axes((0.0, bottom, 1.0, 1.0 - bottom))
 
     def render(self, scene: Scene, agent: ArrayLike, others: ArrayLike | None,
                waypoints: ArrayLike | None = None, costs: ArrayLike | None = None,
                chosen: ArrayLike | None = None, **kwargs: Any) -> NDArray[np.uint8]:
-        """Draw one frame (arguments as :func:`draw_arena`) and return it as ``(H, W, 3)`` uint8."""
+        """Draw one frame (arguments as :func:`draw_arena`, e.g. ``trail=`` past positions) and
+        return it as ``(H, W, 3)`` uint8."""
         self.ax.clear()
         draw_arena(self.ax, scene, agent, others, waypoints, costs, chosen, **kwargs)
         self.ax.set_axis_off()
+        if self.legend:
+            _legend(self.figure, others, waypoints, chosen, kwargs.get("trail"),
+                    fontsize=7 * min(1.0, self.height / 480))
         self.canvas.draw()
         rgba = np.asarray(self.canvas.buffer_rgba())
         return np.array(rgba[: self.height, : self.width, :3], dtype=np.uint8, copy=True)
@@ -73,10 +103,10 @@ class ArenaRenderer:
 def render_arena(scene: Scene, agent: ArrayLike, others: ArrayLike | None,
                  waypoints: ArrayLike | None = None, costs: ArrayLike | None = None,
                  chosen: ArrayLike | None = None, *, width: int = 640, height: int = 480,
-                 **kwargs: Any) -> NDArray[np.uint8]:
+                 legend: bool = True, **kwargs: Any) -> NDArray[np.uint8]:
     """One frame as a ``(height, width, 3)`` uint8 array (a throw-away :class:`ArenaRenderer`)."""
-    return ArenaRenderer(width, height).render(scene, agent, others, waypoints, costs, chosen,
-                                               **kwargs)
+    return ArenaRenderer(width, height, legend=legend).render(scene, agent, others, waypoints,
+                                                              costs, chosen, **kwargs)
 
 
 _NON_INTERACTIVE = ("agg", "cairo", "pdf", "pgf", "ps", "svg", "template")
@@ -123,12 +153,13 @@ class HumanWindow:
             return
         if self._figure is None or not plt.fignum_exists(self._figure.number):
             self._figure, self._ax = plt.subplots(figsize=(6.4, 4.8))
-            self._figure.subplots_adjust(0, 0, 1, 1)
+            self._figure.subplots_adjust(0, LEGEND_HEIGHT, 1, 1)
             plt.show(block=False)
         assert self._ax is not None
         self._ax.clear()
         draw_arena(self._ax, scene, agent, others, waypoints, costs, chosen, **kwargs)
         self._ax.set_axis_off()
+        _legend(self._figure, others, waypoints, chosen, kwargs.get("trail"), fontsize=7)
         self._figure.canvas.draw_idle()
         plt.pause(1.0 / self.fps)
 

@@ -5,15 +5,19 @@ package's source directory in a checkout):
 
 * ``certificate_np{N_p}.json`` for each ``--samples`` value — the
   :class:`~nmpc_gap.mpc.certificate.CalibrationCertificate` that
-  ``PercentileMPC.from_certificate`` loads;
+  ``PercentileMPC.from_certificate`` loads (signed with ``--sign-key FILE``: an Ed25519 PEM
+  private key or an HMAC-SHA256 key file, see :mod:`nmpc_gap.mpc.signing`);
 * ``gaps.npz`` — per-environment gaps, percentile costs and references
   (``np.load(..., allow_pickle=False)``);
 * ``calibration_gaps.png`` — the gap distribution per N_p with the bound;
+* ``calibration_summary.png`` — one page: certificates, gaps, bound vs rank, reference quality,
+  timing;
 * ``checkpoint.jsonl`` — finished batches; ``--resume`` continues an interrupted run from it.
 
 Exit status 0 on success, 1 if any environment failed (the certificates are written, marked with
-their failures, and refused by the MPC), 2 on bad arguments, 130 on Ctrl-C (the checkpoint keeps
-every finished batch).
+their failures, and refused by the MPC) or a worker process kept dying, 2 on bad arguments
+(checked before any file is touched: an existing checkpoint survives them), 130 on Ctrl-C. After
+a crash or Ctrl-C the checkpoint keeps every finished batch, and ``--resume`` continues.
 """
 
 from __future__ import annotations
@@ -43,17 +47,58 @@ def add_execution_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+SCHEDULER_TIMEOUT = 8.0
+"""Seconds ``--scheduler ADDRESS`` waits for a Dask scheduler to answer (the command then
+reports within 10 s)."""
+
+
+def check_execution_args(args: argparse.Namespace) -> None:
+    """Refuse a bad ``--workers`` / ``--batch-size``, naming the flag (nothing is touched)."""
+    from nmpc_gap.calibration.executors import resolve_workers
+    from nmpc_gap.certify._validation import check_positive_int
+
+    if args.scheduler is None:
+        resolve_workers(args.workers, name="--workers")
+    if args.batch_size is not None:
+        check_positive_int("--batch-size", args.batch_size)
+
+
 @contextlib.contextmanager
 def execution_workers(args: argparse.Namespace) -> Iterator[int | Executor]:
     """``workers=`` for ``--workers N`` or, with ``--scheduler ADDRESS``, a Dask cluster's
-    executor (closed on exit)."""
+    executor (closed on exit), after :func:`check_execution_args`. An address where no
+    scheduler answers within :data:`SCHEDULER_TIMEOUT` seconds is refused naming
+    ``--scheduler``."""
+    check_execution_args(args)
     if args.scheduler is None:
         yield args.workers
         return
     from nmpc_gap.calibration.executors import DaskExecutor
 
-    with DaskExecutor(args.scheduler) as executor:
+    try:
+        executor = DaskExecutor(args.scheduler, timeout=SCHEDULER_TIMEOUT)
+    except (ConnectionError, TypeError, ValueError) as exc:
+        raise ValueError(f"--scheduler: {exc}") from None
+    with executor:
         yield executor
+
+
+def check_arguments(args: argparse.Namespace) -> None:
+    """Refuse bad ``calibrate`` arguments, naming the flag, before any file is touched."""
+    from nmpc_gap.arena.waypoint import MPCConfig
+    from nmpc_gap.certify._validation import check_positive_int, check_probability
+    from nmpc_gap.commands.checks import check_samples_fit, input_file, output_dir
+
+    output_dir("--out", args.out)
+    check_probability("--epsilon", args.epsilon, high_open=True)
+    horizon = MPCConfig().horizon
+    for n in args.samples:
+        check_samples_fit("--samples", check_positive_int("--samples", n), horizon)
+    check_samples_fit("--reference-samples",
+                      check_positive_int("--reference-samples", args.reference_samples), horizon)
+    if getattr(args, "sign_key", None) is not None:
+        input_file("--sign-key", args.sign_key)
+    check_execution_args(args)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -82,13 +127,23 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="uniform samples of the reference search (default 2000, the paper's)")
     p.add_argument("--top-k", type=int, default=5,
                    help="IPOPT refinements per environment (default 5)")
+    p.add_argument("--sign-key", type=Path, default=None, metavar="FILE",
+                   help="sign each certificate: an Ed25519 PEM private key (openssl genpkey "
+                   "-algorithm ed25519) or an HMAC-SHA256 key file (raw bytes or hex)")
     add_execution_args(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    check_arguments(args)
     from nmpc_gap.calibration.driver import run_calibration
     from nmpc_gap.calibration.reference import ReferenceSettings
+    from nmpc_gap.mpc.signing import load_signing_key, sign_digest
+
+    sign_key = None
+    if args.sign_key is not None:  # a bad key is refused before anything is computed
+        sign_key = load_signing_key(args.sign_key)
+        sign_digest("0" * 64, sign_key)  # a public key cannot sign: refused here
 
     out: Path = args.out
     checkpoint = out / "checkpoint.jsonl"
@@ -117,11 +172,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"nmpc-gap calibrate: interrupted; finished batches are in {checkpoint}; run the "
               "same command with --resume to continue", file=sys.stderr)
         raise
-    paths = res.save(out)
+    paths = res.save(out, sign_key=sign_key)
     wall = time.perf_counter() - t0
     for n in res.spec.n_samples:
         cert = res.certificates[n]
-        print(cert.summary())
+        print((cert if sign_key is None else cert.signed(sign_key)).summary())
         dc = cert.reference.get("dense_check", {})
         if dc.get("n_checked"):
             print(f"  reference check: a {dc['n_points']}-point dense search beat the reference "

@@ -47,8 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("targets", nargs="+", metavar="TARGET",
                    help="one or more of " + ", ".join((*TARGETS, "all")))
-    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("reproduction"),
-                   metavar="DIR", help="output directory (default: ./reproduction)")
+    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("nmpc-gap-reproduction"),
+                   metavar="DIR", help="output directory (default: ./nmpc-gap-reproduction; "
+                   "the committed results are regenerated with --out reproduction)")
     p.add_argument("--quick", action="store_true",
                    help="small versions that run in seconds (used by the test suite)")
     p.add_argument("--seed", type=int, default=0, help="root seed (default: 0)")
@@ -128,10 +129,12 @@ def write_report(out_dir: pathlib.Path, ran: list[str], notes: list[str]) -> pat
 
 
 def run(args: argparse.Namespace) -> int:
+    from nmpc_gap.commands.checks import output_dir
+
     chosen, notes = _resolve(list(args.targets))
+    out_dir = output_dir("--out", args.out)
     for n in notes:
         print(f"nmpc-gap reproduce: {n}", file=sys.stderr)
-    out_dir = pathlib.Path(args.out)
     out_dir.mkdir(parents=True, exist_ok=True)
     ran: list[str] = []
     for name, module in chosen:

@@ -53,6 +53,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--certificate", type=pathlib.Path, default=None, metavar="PATH",
                    help="calibration certificate JSON to attach (configures the controller; a "
                    "certificate for another configuration is refused)")
+    p.add_argument("--verify-key", type=pathlib.Path, default=None, metavar="FILE",
+                   help="key that must verify the certificate's signature: an Ed25519 PEM "
+                   "public key or the HMAC key file (an unsigned certificate is refused)")
     p.add_argument("--others", type=_nonnegative_int, default=None, metavar="M",
                    help="number of uncontrolled robots (default: the environment's, 1)")
     p.add_argument("--max-steps", type=_positive_int, default=None, metavar="K",
@@ -63,8 +66,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="include every episode's outcome in the JSON")
     p.add_argument("--gif", type=pathlib.Path, default=None, metavar="PATH",
                    help="write an animation of one episode (see --gif-episode)")
-    p.add_argument("--gif-episode", type=_nonnegative_int, default=0, metavar="I",
-                   help="episode index to animate (default: 0; replayed with its own seed)")
+    p.add_argument("--gif-episode", type=_nonnegative_int, default=None, metavar="I",
+                   help="episode index to animate, replayed with its own seed (default: the "
+                   "longest successful episode, or the first failed one if none succeeded)")
     p.add_argument("--gif-every", type=_positive_int, default=3, metavar="K",
                    help="animate every K-th step (default: 3)")
     p.add_argument("--gif-max-frames", type=_positive_int, default=300, metavar="F",
@@ -78,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from nmpc_gap.arena.waypoint import MPCConfig
+    from nmpc_gap.commands.checks import check_samples_fit, input_file, output_file
     from nmpc_gap.envs.simulation import (
         build_controller,
         episode_seeds,
@@ -86,21 +91,35 @@ def run(args: argparse.Namespace) -> int:
         simulate,
     )
 
-    if args.gif is not None and args.gif_episode >= args.episodes:
+    if args.gif is not None and args.gif_episode is not None and \
+            args.gif_episode >= args.episodes:
         raise ValueError(f"--gif-episode must be < --episodes ({args.episodes}), got "
                          f"{args.gif_episode}")
+    # paths and sizes are refused naming the argument before anything runs or is written
+    if args.certificate is not None:
+        input_file("--certificate", args.certificate)
+    for flag, path in (("--json", args.json), ("--gif", args.gif)):
+        if path is not None:
+            output_file(flag, path)
+    if args.samples is not None:
+        check_samples_fit("--samples", args.samples, MPCConfig().horizon)
+    if args.verify_key is not None and args.certificate is None:
+        raise ValueError("--verify-key needs --certificate")
     env_kwargs = {} if args.others is None else {"n_others": args.others}
     config = None
-    if args.samples is not None:
-        if args.certificate is not None:
-            from nmpc_gap.mpc.certificate import CalibrationCertificate
+    cert = args.certificate
+    if cert is not None:
+        from nmpc_gap.mpc.certificate import CalibrationCertificate
 
-            cert = CalibrationCertificate.from_json(args.certificate)
+        # every check of nmpc_gap.mpc.certificate (recomputed fields, gaps.npz, digest, key)
+        cert = CalibrationCertificate.from_json(args.certificate, verify_key=args.verify_key)
+    if args.samples is not None:
+        if cert is not None:
             config = dataclasses.replace(MPCConfig(**cert.config["mpc"]),
                                          n_samples=args.samples)
         else:
             config = MPCConfig(n_samples=args.samples)
-    mpc = build_controller(config, args.certificate, env_kwargs)
+    mpc = build_controller(config, cert, env_kwargs, verify_key=args.verify_key)
     summary = simulate(args.episodes, args.seed, mpc=mpc, env_kwargs=env_kwargs,
                        max_steps=args.max_steps, progress=args.progress)
     print(summary.format())
@@ -110,18 +129,22 @@ def run(args: argparse.Namespace) -> int:
                                         indent=2) + "\n")
         print(f"summary written to {args.json}")
     if args.gif is not None:
-        from nmpc_gap.arena.animation import save_episode_gif
+        from nmpc_gap.arena.animation import choose_episode, save_episode_gif
+
+        gif_episode, why = ((args.gif_episode, "as asked by --gif-episode")
+                            if args.gif_episode is not None else choose_episode(summary.results))
+        print(f"animating episode {gif_episode}: {why}")
 
         env = make_env(mpc, **env_kwargs)
         try:
-            seed = episode_seeds(args.seed, args.episodes)[args.gif_episode]
+            seed = episode_seeds(args.seed, args.episodes)[gif_episode]
             result = run_episode(mpc, env, seed=seed, record=True, max_steps=args.max_steps,
-                                 index=args.gif_episode)
+                                 index=gif_episode)
         finally:
             env.close()
         frames = save_episode_gif(result, args.gif, every=args.gif_every,
-                                  max_frames=args.gif_max_frames)
-        print(f"animation of episode {args.gif_episode} ({result.steps} steps, "
+                                  max_frames=args.gif_max_frames, seed=args.seed)
+        print(f"animation of episode {gif_episode} ({result.steps} steps, "
               f"{result.termination}, {frames} frames) written to {args.gif}")
     sys.stdout.flush()
     return 0
