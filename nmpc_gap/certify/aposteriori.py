@@ -145,8 +145,7 @@ def certify_solution(
     Examples
     --------
     >>> import numpy as np
-    >>> from nmpc_gap import Box
-    >>> from nmpc_gap.certify.aposteriori import certify_solution
+    >>> from nmpc_gap import Box, certify_solution
     >>> cert = certify_solution(lambda X: (X**2).sum(1), Box([-1, -1], [1, 1]), [0.0, 0.0],
     ...                         299, confidence=0.95, rng=0)
     >>> cert.n_better, round(cert.percentile, 3)
