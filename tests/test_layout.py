@@ -149,3 +149,39 @@ def test_every_module_has_a_layer():
 def test_no_module_over_600_lines(name):
     n = len(MODULES[name].read_text().splitlines())
     assert n <= 600, f"{MODULES[name]} has {n} lines"
+
+
+# the public names of 0.1 (its three ``__all__`` lists); they keep importing from the same place
+PUBLIC_0_1 = {
+    "nmpc_gap": [
+        "__version__", "confidence", "samples_needed", "epsilon_for", "Space", "Box", "Annulus",
+        "Permutations", "Finite", "PercentileResult", "PercentileBatch", "percentile_minimize",
+        "percentile_minimize_batch", "GapCertificate", "GapBatch", "bound_gap",
+        "certified_minimize", "bound_gap_batch", "RepeatedGapCertificate", "CertificateError",
+        "Scene", "SceneDistribution", "sample_scene", "barrier", "DistanceField",
+        "distance_field", "unicycle_step", "lyapunov_control", "MPCConfig", "WaypointProblem",
+        "MPCSolution", "PercentileMPC", "CalibrationCertificate", "CertificateMismatchError",
+        "certify_solution", "SolutionCertificate", "estimate_p", "FairnessEstimate",
+        "FairnessWarning", "evt_bound_gap", "minimum_interval", "ExtremeValueGapCertificate",
+        "MinimumInterval", "mean_gap_bound", "MeanGapCertificate",
+    ],
+    "nmpc_gap.calibration": [
+        "bounds_data", "CalibrationRun", "Checkpoint", "CheckpointError", "ClosedLoopSettings",
+        "DenseCheck", "DenseCheckSettings", "IpoptSettings", "ReferenceResult",
+        "ReferenceSettings", "ValidationResult", "calibrate", "clopper_pearson", "dense_check",
+        "plot_calibration", "plot_gap_distribution", "plot_validation", "reference_optimum",
+        "run_calibration", "save_validation", "validate",
+    ],
+    "nmpc_gap.envs": ["UNICYCLE_GRID_ID", "UnicycleGridEnv", "draw_arena", "render_arena",
+                      "ArenaRenderer"],
+}
+
+
+@pytest.mark.parametrize("package", sorted(PUBLIC_0_1))
+def test_public_names_of_0_1_still_import(package):
+    import importlib
+
+    module = importlib.import_module(package)
+    missing = [n for n in PUBLIC_0_1[package] if not hasattr(module, n)]
+    assert missing == []
+    assert set(PUBLIC_0_1[package]) <= set(module.__all__)
