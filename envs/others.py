@@ -10,6 +10,11 @@ backwards: the controller also reverses), so it turns on the spot and then drive
 A step that would leave the rectangle formed by its current and its target cell (or enter an
 obstacle cell) is replaced by turning on the spot; that rectangle is convex and free, so the
 robots never enter obstacle cells and never leave ``W``.
+
+In a general scene (:mod:`nmpc_gap.arena.geometry`) the cells are those of its grid over its own
+workspace, a cell is free when its rasterised :attr:`Scene.obstacle_mask` is 0, and a step into
+an obstacle shape (which may cover part of a "free" cell) is replaced by turning on the spot as
+well: the robots still never enter an obstacle or leave the workspace.
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from nmpc_gap.arena.distance_field import distance_field
-from nmpc_gap.arena.grid import GRID_SHAPE, WORKSPACE_HIGH, WORKSPACE_LOW
+from nmpc_gap.arena.grid import GRID_SHAPE
 from nmpc_gap.arena.scene import Scene, SceneDistribution, barrier, nearest_distance
 from nmpc_gap.arena.unicycle import (
     COLLISION_DISTANCE,
@@ -30,6 +30,7 @@ from nmpc_gap.arena.unicycle import (
     wrap_angle,
 )
 from nmpc_gap.envs.others import CellRandomWalk
+from nmpc_gap.envs.scenes import check_scene, scene_template
 
 __all__ = [
     "UnicycleGridEnv",
@@ -108,10 +109,14 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     | `obstacles` | `MultiBinary((5, 8))` (int8)             | 1 in obstacle cells `[row, col]` |
     | `others`    | `Box(low, high, (n_others, 3), float32)` | uncontrolled robots, one a row   |
 
-    with `low = (-1.6, -1.2, 0)` and `high = (1.6, 1.2, 2π)`: positions are bounded by W (a pose
+    with `low = (-1.6, -1.2, 0)` and `high = (1.6, 1.2, 2π)` (a custom `scene_distribution`'s
+    workspace instead of W): positions are bounded by W (a pose
     that left W, which ends the episode, is clipped onto its boundary in the observation) and
     headings lie in [0, 2π). The unclipped float64 state is `env.unwrapped.agent_pose` /
-    `env.unwrapped.others_poses`.
+    `env.unwrapped.others_poses`. For a general scene (rectangles, circles, goal points; see
+    `nmpc_gap.arena.geometry`) the two masks are a rasterisation of its geometry on the
+    observation grid (`Scene.obstacle_mask`: a cell is 1 if a shape covers one of 9 x 9 sample
+    points in it or holds a shape's centre); the exact geometry is `info["scene"]`.
 
     ## Rewards
 
@@ -134,8 +139,9 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     *D*: robots start uniformly in cells that are neither obstacle nor goal, with uniform
     headings, and a 4-connected path of non-obstacle cells joins the controlled robot's cell to a
     goal. `env.reset(options={"scene": scene})` starts from a given `Scene` (or its
-    `to_dict()` form) instead; its number of uncontrolled robots and grid shape must match the
-    environment's, and its uncontrolled robots must start outside obstacle cells.
+    `to_dict()` form) instead, a grid scene or a general one; its number of uncontrolled robots,
+    grid shape and workspace must match the environment's, and its uncontrolled robots must
+    start outside obstacles.
 
     ## Episode End
 
@@ -196,6 +202,12 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
       speed is about 0.07 m/s whatever the top speed, and about 0.16 m/s with
       `others_gain=3, others_max_speed=0.2`.
     - `goal_bonus=10.0`, `collision_penalty=10.0`: the reward terms above.
+    - `scene_distribution=None`: any object with `sample(rng) -> Scene` (e.g. general scenes
+      with their own workspace, rectangles, circles, goal regions and radii) used instead of the
+      paper's distribution; the arguments `n_obstacles` .. `min_separation` are then unused and
+      `n_others`, the mask grid and the workspace come from one scene it samples with its own
+      `default_rng(0)`. Agents collide closer than the sum of their radii.
+    - `dt=0.033`: the time step in seconds (an MPC certificate holds for one `dt` only).
 
     `env.unwrapped.show_waypoints(points, costs, chosen)` makes the following renders draw an
     MPC's sampled waypoints coloured by cost and its chosen waypoint.
@@ -222,6 +234,8 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         others_gain: float = 1.0,
         goal_bonus: float = GOAL_BONUS,
         collision_penalty: float = COLLISION_PENALTY,
+        scene_distribution: Any = None,
+        dt: float = DT,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']},"
@@ -239,19 +253,25 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         for name, value in (("goal_bonus", goal_bonus), ("collision_penalty", collision_penalty)):
             if not np.isfinite(value):
                 raise ValueError(f"{name} must be finite, got {value!r}")
+        step = float(dt)
+        if not (np.isfinite(step) and step > 0.0):
+            raise ValueError(f"dt must be finite and > 0, got {dt!r}")
         self.render_mode = render_mode
-        self.scene_distribution = SceneDistribution(
-            n_obstacles=n_obstacles, n_goals=n_goals, n_others=n_others,
-            grid_shape=tuple(grid_shape), max_tries=max_tries, min_separation=min_separation,
-        )
-        self.n_others = int(n_others)
-        self.grid_shape: tuple[int, int] = (int(grid_shape[0]), int(grid_shape[1]))
+        if scene_distribution is None:
+            scene_distribution = SceneDistribution(
+                n_obstacles=n_obstacles, n_goals=n_goals, n_others=n_others,
+                grid_shape=tuple(grid_shape), max_tries=max_tries, min_separation=min_separation,
+            )
+        self.scene_distribution = scene_distribution
+        self._template = scene_template(scene_distribution)
+        self.n_others = self._template.n_others
+        self.grid_shape: tuple[int, int] = self._template.grid_shape
         self.others_motion: OthersMotion = others_motion
         self.others_max_speed = speed
         self.others_gain = gain
         self.goal_bonus = float(goal_bonus)
         self.collision_penalty = float(collision_penalty)
-        self.dt = float(DT)
+        self.dt = step
         self._make_spaces()
 
         # Episode state (set by reset).
@@ -277,8 +297,8 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._u_high = np.asarray(U_HIGH, dtype=np.float64)
         self.action_space = spaces.Box(low=self._u_low.astype(np.float32),
                                        high=self._u_high.astype(np.float32), dtype=np.float32)
-        self._pose_low = np.array([*WORKSPACE_LOW, 0.0], dtype=np.float64)
-        self._pose_high = np.array([*WORKSPACE_HIGH, TWO_PI], dtype=np.float64)
+        self._pose_low = np.array([*self._template.low, 0.0], dtype=np.float64)
+        self._pose_high = np.array([*self._template.high, TWO_PI], dtype=np.float64)
         self.observation_space = spaces.Dict({
             "agent": spaces.Box(self._pose_low.astype(np.float32),
                                 self._pose_high.astype(np.float32), dtype=np.float32),
@@ -347,7 +367,7 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     def step(
         self, action: ArrayLike
     ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        """Advance the arena by one ``DT = 0.033`` s step with unicycle inputs ``action``."""
+        """Advance the arena by one ``dt`` (default 0.033 s) step with inputs ``action``."""
         if self._scene is None:
             raise RuntimeError("call reset() before step()")
         control = self._check_action(action)
@@ -467,23 +487,7 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         return np.clip(control, self._u_low, self._u_high)
 
     def _check_scene(self, scene: Scene | Mapping[str, Any]) -> Scene:
-        if isinstance(scene, Mapping):
-            scene = Scene.from_dict(dict(scene))
-        if not isinstance(scene, Scene):
-            raise ValueError(f"options['scene'] must be a Scene or its to_dict(), got "
-                             f"{type(scene).__name__}")
-        if tuple(scene.grid_shape) != self.grid_shape:
-            raise ValueError(f"options['scene'] has grid_shape {tuple(scene.grid_shape)}, the "
-                             f"environment {self.grid_shape}")
-        if len(scene.others) != self.n_others:
-            raise ValueError(f"options['scene'] has {len(scene.others)} uncontrolled robots, the "
-                             f"environment's observation space n_others={self.n_others}")
-        others = np.asarray(scene.others, dtype=np.float64).reshape(-1, 3)
-        if others.shape[0] and (not np.all(scene.in_workspace(others[:, :2]))
-                                or np.any(scene.in_obstacle(others[:, :2]))):
-            raise ValueError("options['scene'] places an uncontrolled robot outside W or in an "
-                             "obstacle cell")
-        return scene
+        return check_scene(scene, self._template)
 
     def _start_episode(self, scene: Scene) -> None:
         self._scene = scene
@@ -528,7 +532,11 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
             return "workspace"
         if bool(np.asarray(self._scene.in_obstacle(point))[0]):
             return "obstacle"
-        if self._min_agent_distance() < COLLISION_DISTANCE:
+        if self._scene.has_default_radii:
+            if self._min_agent_distance() < COLLISION_DISTANCE:
+                return "agent"
+        elif self.n_others and np.any(np.linalg.norm(self._others[:, :2] - point, axis=1)
+                                      < self._scene.collision_distances()):
             return "agent"
         return None
 

@@ -50,6 +50,12 @@ two routes tie), which shrinks like ``1 / k``. Building takes ~2 ms per scene af
 ~20 ms per process for the scene-independent lattice geometry; evaluation runs at ~1.3e7
 points/s for 1e6 points (~2e7 for batches of 1000).
 
+A general scene (its own workspace, rectangles, circles, goal regions or points; not
+:attr:`Scene.is_grid`) gets its lattice values from :func:`nmpc_gap.arena.lattice.geodesic_values`
+instead (a regular lattice of spacing ``spacing``, default 0.05 m), evaluated by the same
+bilinear interpolation except in lattice squares cut by an obstacle (see
+:attr:`DistanceField.free_nodes`); grid scenes keep everything above, number for number.
+
 Points outside ``W`` are clipped to ``W`` before evaluation. :meth:`DistanceField.__call__` is the
 one numpy evaluation; the numba ``lattice_values`` of :mod:`nmpc_gap.arena.numba_kernels` and the
 CasADi form of :mod:`nmpc_gap.calibration.nlp` are copies of it, each tested equal to it.
@@ -57,6 +63,7 @@ CasADi form of :mod:`nmpc_gap.calibration.nlp` are copies of it, each tested equ
 
 from __future__ import annotations
 
+import collections
 import functools
 import math
 from dataclasses import dataclass
@@ -71,12 +78,14 @@ from nmpc_gap.arena.grid import (
     cell_size,
     padded_masks,
 )
+from nmpc_gap.arena.lattice import DEFAULT_SPACING, geodesic_values, lattice_offsets
 from nmpc_gap.arena.scene import Scene
 from nmpc_gap.certify._validation import check_positive_int
 
 __all__ = [
     "DEFAULT_SUBDIVISIONS",
     "DEFAULT_MAX_OFFSET",
+    "DEFAULT_SPACING",
     "DistanceField",
     "distance_field",
     "lattice_offsets",
@@ -89,21 +98,6 @@ DEFAULT_MAX_OFFSET: int = 4
 """Neighbourhood radius of the lattice graph (48 edge directions)."""
 
 _CACHE_SIZE = 256
-
-
-def lattice_offsets(max_offset: int) -> np.ndarray:
-    """Primitive offsets ``(di, dj)``, ``max(|di|, |dj|) <= max_offset``, one per +- pair.
-
-    Returned with ``di > 0`` or ``di == 0, dj > 0`` (the graph is undirected), shape (n, 2).
-    """
-    r = check_positive_int("max_offset", max_offset)
-    out = [
-        (i, j)
-        for i in range(0, r + 1)
-        for j in range(-r, r + 1)
-        if (i > 0 or j > 0) and math.gcd(i, j) == 1
-    ]
-    return np.array(out, dtype=np.int64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -129,6 +123,10 @@ class DistanceField:
         Lattice nodes per cell edge.
     max_offset : int
         Neighbourhood radius of the lattice graph.
+    spacing : float or None
+        ``None`` for the cell-aligned lattice of a grid scene; for a general scene (built by
+        :func:`nmpc_gap.arena.lattice.geodesic_values`, ``subdivisions = 0``) the largest
+        lattice spacing asked for, in metres.
     """
 
     xs: np.ndarray
@@ -138,6 +136,13 @@ class DistanceField:
     unreachable_value: float
     subdivisions: int
     max_offset: int
+    spacing: float | None = None
+    free_nodes: np.ndarray | None = None
+    """General scenes only: (ny, nx) 1.0 at the nodes outside the obstacles, else 0.0.
+    Evaluation then weights only these corners of a lattice square (bilinear weights
+    renormalised over them), so an obstacle node's fill value, which may come from the far side
+    of a wall the lattice does not align with, never leaks into free space; a square with no
+    free corner is plain bilinear."""
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -147,8 +152,13 @@ class DistanceField:
         *,
         subdivisions: int = DEFAULT_SUBDIVISIONS,
         max_offset: int = DEFAULT_MAX_OFFSET,
+        spacing: float = DEFAULT_SPACING,
     ) -> DistanceField:
         """Precompute ``S`` on the lattice for ``scene`` (agents' poses are not used).
+
+        A grid scene (:attr:`Scene.is_grid`) uses the cell-aligned lattice (``subdivisions``
+        nodes per cell edge; ``spacing`` is not used); a general scene the regular lattice of
+        :mod:`nmpc_gap.arena.lattice` (``spacing``; ``subdivisions`` is not used).
 
         Raises
         ------
@@ -157,6 +167,17 @@ class DistanceField:
         """
         if not isinstance(scene, Scene):
             raise TypeError(f"scene must be a Scene, got {type(scene).__name__}")
+        if not scene.is_grid:
+            xs, ys, values, reach, unreachable, free = geodesic_values(
+                scene, spacing=spacing, max_offset=max_offset
+            )
+            for arr in (xs, ys, values, reach):
+                arr.setflags(write=False)
+            free = np.asarray(free, dtype=float)
+            free.setflags(write=False)
+            return cls(xs=xs, ys=ys, values=values, reachable=reach,
+                       unreachable_value=float(unreachable), subdivisions=0,
+                       max_offset=int(max_offset), spacing=float(spacing), free_nodes=free)
         return cls._build(
             scene.obstacle_mask, scene.goal_mask, subdivisions=subdivisions, max_offset=max_offset
         )
@@ -274,17 +295,35 @@ class DistanceField:
         v10 = V[f + 1]
         v01 = V[f + nx]
         v11 = V[f + nx + 1]
+        if self.free_nodes is not None:
+            return _masked_bilinear(self.free_nodes.ravel(), f, nx, tx, ty, v00, v10, v01, v11)
         lower = v00 + tx * (v10 - v00)
         upper = v01 + tx * (v11 - v01)
         return lower + ty * (upper - lower)
 
     def __repr__(self) -> str:
         ny, nx = self.values.shape
+        if self.spacing is not None:
+            return (f"DistanceField(general lattice {nx} x {ny}, spacing={self.spacing}, "
+                    f"max_offset={self.max_offset})")
         return (
             f"DistanceField(lattice {nx} x {ny}, subdivisions={self.subdivisions}, "
             f"max_offset={self.max_offset}, max reachable S="
             f"{float(self.values[self.reachable].max()):.3f})"
         )
+
+
+def _masked_bilinear(
+    F: np.ndarray, f: np.ndarray, nx: int, tx: np.ndarray, ty: np.ndarray, *v: np.ndarray
+) -> np.ndarray:
+    """Bilinear with weights only on the free corners ``F`` (float 0/1), renormalised."""
+    sx, sy = 1.0 - tx, 1.0 - ty
+    w = (sx * sy * F[f], tx * sy * F[f + 1], sx * ty * F[f + nx], tx * ty * F[f + nx + 1])
+    total = w[0] + w[1] + w[2] + w[3]
+    masked = (w[0] * v[0] + w[1] * v[1] + w[2] * v[2] + w[3] * v[3]) / np.maximum(total, 1e-300)
+    lower = v[0] + tx * (v[1] - v[0])
+    plain = lower + ty * (v[2] + tx * (v[3] - v[2]) - lower)
+    return np.where(total > 1e-12, masked, plain)
 
 
 @dataclass(frozen=True, eq=False)
@@ -512,19 +551,40 @@ def _cached_field(
     return DistanceField.from_scene(layout, subdivisions=subdivisions, max_offset=max_offset)
 
 
+_GENERAL_CACHE: collections.OrderedDict[Any, DistanceField] = collections.OrderedDict()
+
+
 def distance_field(
     scene: Scene,
     *,
     subdivisions: int = DEFAULT_SUBDIVISIONS,
     max_offset: int = DEFAULT_MAX_OFFSET,
+    spacing: float = DEFAULT_SPACING,
 ) -> DistanceField:
-    """:meth:`DistanceField.from_scene`, cached (LRU, 256 layouts) on the scene's obstacles,
-    goals and grid: agents' poses do not change ``S``. ``distance_field.cache_clear()`` empties
-    the cache."""
+    """:meth:`DistanceField.from_scene`, cached (LRU, 256 layouts) on the scene's static
+    geometry (:attr:`Scene.layout_key`): agents' poses do not change ``S``.
+    ``distance_field.cache_clear()`` empties the cache."""
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a Scene, got {type(scene).__name__}")
-    return _cached_field(scene.obstacles, scene.goals, scene.grid_shape, subdivisions, max_offset)
+    if scene.is_grid:
+        return _cached_field(scene.obstacles, scene.goals, scene.grid_shape, subdivisions,
+                             max_offset)
+    key = (scene.layout_key, max_offset, spacing)
+    field = _GENERAL_CACHE.get(key)
+    if field is None:
+        field = DistanceField.from_scene(scene, max_offset=max_offset, spacing=spacing)
+        _GENERAL_CACHE[key] = field
+        if len(_GENERAL_CACHE) > _CACHE_SIZE:
+            _GENERAL_CACHE.popitem(last=False)
+    else:
+        _GENERAL_CACHE.move_to_end(key)
+    return field
 
 
-distance_field.cache_clear = _cached_field.cache_clear  # type: ignore[attr-defined]
+def _cache_clear() -> None:
+    _cached_field.cache_clear()
+    _GENERAL_CACHE.clear()
+
+
+distance_field.cache_clear = _cache_clear  # type: ignore[attr-defined]
 distance_field.cache_info = _cached_field.cache_info  # type: ignore[attr-defined]

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from nmpc_gap.arena.geometry import Circle, Point, Rectangle
 from nmpc_gap.arena.grid import WORKSPACE_HIGH, WORKSPACE_LOW
 from nmpc_gap.arena.scene import Scene
 from nmpc_gap.arena.unicycle import ROBOT_RADIUS
@@ -76,13 +77,16 @@ def _poses(poses: ArrayLike | None, name: str) -> NDArray[np.float64]:
 
 
 def _draw_robots(ax: Axes, poses: NDArray[np.float64], color: str, zorder: float,
-                 label: str | None) -> None:
+                 label: str | None, radii: Any = None) -> None:
     from matplotlib.patches import Circle
 
+    size = np.broadcast_to(ROBOT_RADIUS if radii is None else np.asarray(radii, float),
+                           (poses.shape[0],))
     for k, (x, y, heading) in enumerate(poses):
-        ax.add_patch(Circle((x, y), ROBOT_RADIUS, facecolor=color, edgecolor="black",
+        r = float(size[k])
+        ax.add_patch(Circle((x, y), r, facecolor=color, edgecolor="black",
                             linewidth=1.0, zorder=zorder, label=label if k == 0 else None))
-        tip = np.array([x, y]) + 1.6 * ROBOT_RADIUS * np.array([np.cos(heading), np.sin(heading)])
+        tip = np.array([x, y]) + 1.6 * r * np.array([np.cos(heading), np.sin(heading)])
         ax.plot([x, tip[0]], [y, tip[1]], color="black", linewidth=2.0, zorder=zorder + 0.1,
                 solid_capstyle="round")
 
@@ -133,25 +137,33 @@ def draw_arena(
     """
     draw_cells(ax, scene)
     draw_state(ax, agent, others, waypoints, costs, chosen, infeasible_cost=infeasible_cost,
-               norm=norm, text=text, trail=trail, annulus=annulus)
+               norm=norm, text=text, trail=trail, annulus=annulus,
+               workspace=None if scene.is_grid else (scene.workspace_low, scene.workspace_high),
+               radii=None if scene.has_default_radii else (scene.agent_radius,
+                                                           scene.other_radii))
     return ax
 
 
 def draw_cells(ax: Axes, scene: Scene) -> Axes:
-    """The static part of :func:`draw_arena`: cells, grid lines, the border of W, the limits."""
+    """The static part of :func:`draw_arena`: cells, grid lines, the border of W, the limits.
+
+    A general scene draws its obstacle and goal cells, then its shapes: rectangles, circles and
+    goal points (a disc of the point's tolerance with a cross at the point), over its own
+    workspace."""
     from matplotlib.patches import Rectangle
 
     rows, cols = scene.grid_shape
-    low = np.asarray(WORKSPACE_LOW, dtype=float)
+    low = np.asarray(scene.workspace_low, dtype=float)
     size = np.array(scene.cell_size)
     high = low + size * np.array([cols, rows])
 
-    for mask_name, color in (("obstacle_mask", OBSTACLE_COLOR), ("goal_mask", GOAL_COLOR)):
-        mask = np.asarray(getattr(scene, mask_name), dtype=bool)
-        for r, c in zip(*np.nonzero(mask), strict=True):
+    for cells, color in ((scene.obstacles, OBSTACLE_COLOR), (scene.goals, GOAL_COLOR)):
+        for r, c in cells:
             corner = low + size * np.array([c, r])
             ax.add_patch(Rectangle(tuple(corner), size[0], size[1], facecolor=color,
                                    edgecolor="none", zorder=1))
+    _draw_shapes(ax, scene.obstacle_shapes, OBSTACLE_COLOR)
+    _draw_shapes(ax, scene.goal_shapes, GOAL_COLOR)
     ax.vlines(low[0] + size[0] * np.arange(1, cols), low[1], high[1], colors="#c8c8c8",
               linewidth=0.8, zorder=2)
     ax.hlines(low[1] + size[1] * np.arange(1, rows), low[0], high[0], colors="#c8c8c8",
@@ -162,6 +174,25 @@ def draw_cells(ax: Axes, scene: Scene) -> Axes:
     ax.set_ylim(low[1] - _PAD[1], high[1] + _PAD[1])
     ax.set_aspect("equal")
     return ax
+
+
+def _draw_shapes(ax: Axes, shapes: Any, color: str) -> None:
+    """Patches for the :mod:`~nmpc_gap.arena.geometry` shapes (under the grid lines)."""
+    from matplotlib.patches import Circle as CirclePatch
+    from matplotlib.patches import Rectangle as RectanglePatch
+
+    for shape in shapes:
+        if isinstance(shape, Rectangle):
+            (x0, y0), (x1, y1) = shape.low, shape.high
+            ax.add_patch(RectanglePatch((x0, y0), x1 - x0, y1 - y0, facecolor=color,
+                                        edgecolor="none", zorder=1))
+        elif isinstance(shape, Circle):
+            ax.add_patch(CirclePatch(shape.centre, shape.radius, facecolor=color,
+                                     edgecolor="none", zorder=1))
+        elif isinstance(shape, Point):
+            ax.add_patch(CirclePatch(shape.position, shape.tolerance, facecolor=color,
+                                     edgecolor="black", linewidth=0.6, zorder=1))
+            ax.plot(*shape.position, marker="x", color="black", ms=5, zorder=1.5)
 
 
 def draw_state(
@@ -177,9 +208,13 @@ def draw_state(
     text: str | None = None,
     trail: ArrayLike | None = None,
     annulus: tuple[float, float] | None = None,
+    workspace: tuple[ArrayLike, ArrayLike] | None = None,
+    radii: tuple[float, ArrayLike] | None = None,
 ) -> list[Artist]:
     """The moving part of :func:`draw_arena` (same arguments); returns the artists it added,
-    so that a caller can redraw or remove just these (as the episode GIF writer does)."""
+    so that a caller can redraw or remove just these (as the episode GIF writer does).
+    ``workspace``: ``(low, high)`` corners for the caption's place (default ``W``);
+    ``radii``: ``(agent radius, others' radii)`` of the discs (default ``ROBOT_RADIUS``)."""
     pose = _poses(agent, "agent")[:1]
     other_poses = _poses(others, "others")
     before = set(ax.get_children())
@@ -213,8 +248,10 @@ def draw_state(
             ax.add_patch(Circle(tuple(pose[0, :2]), float(radius), facecolor="none",
                                 edgecolor=ANNULUS_COLOR, linestyle=(0, (4, 2)),
                                 linewidth=1.5, zorder=3.7))
-    _draw_robots(ax, other_poses, OTHER_COLOR, zorder=4, label="others")
-    _draw_robots(ax, pose, AGENT_COLOR, zorder=5, label="agent")
+    _draw_robots(ax, other_poses, OTHER_COLOR, zorder=4, label="others",
+                 radii=None if radii is None or len(other_poses) != len(radii[1]) else radii[1])
+    _draw_robots(ax, pose, AGENT_COLOR, zorder=5, label="agent",
+                 radii=None if radii is None else radii[0])
 
     if chosen is not None:
         point = np.asarray(chosen, dtype=float).reshape(2)
@@ -222,7 +259,9 @@ def draw_state(
                    edgecolors="black", linewidths=0.6, zorder=6)
 
     if text:
-        low, high = np.asarray(WORKSPACE_LOW, float), np.asarray(WORKSPACE_HIGH, float)
+        low, high = (np.asarray(WORKSPACE_LOW, float), np.asarray(WORKSPACE_HIGH, float)) \
+            if workspace is None else (np.asarray(workspace[0], float),
+                                       np.asarray(workspace[1], float))
         ax.text(low[0] + 0.03, high[1] - 0.03, text, ha="left", va="top", fontsize=9, zorder=7,
                 bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none", "pad": 2})
     return [a for a in ax.get_children() if a not in before]

@@ -21,8 +21,9 @@ Edge conventions (all points are ``(x, y)`` in metres):
   also own the workspace's top and right edges) and clips points outside ``W`` to the nearest
   cell.
 
-The functions here take the grid's shape and cell masks; :class:`~nmpc_gap.arena.scene.Scene`
-wraps them as methods.
+The functions here take the grid's shape and cell masks (and, for a general scene's own
+workspace, its corners; the default is ``W`` with the same arithmetic);
+:class:`~nmpc_gap.arena.scene.Scene` wraps them as methods.
 """
 
 from __future__ import annotations
@@ -69,10 +70,15 @@ EDGE_TOLERANCE: float = 1e-9
 """Points closer than this (metres) to a cell line are treated as lying on it."""
 
 
-def cell_size(grid_shape: tuple[int, int] = GRID_SHAPE) -> tuple[float, float]:
-    """``(width, height)`` of one cell of a ``grid_shape`` grid over ``W`` (default 0.4, 0.48)."""
+def cell_size(
+    grid_shape: tuple[int, int] = GRID_SHAPE,
+    low: np.ndarray = WORKSPACE_LOW,
+    high: np.ndarray = WORKSPACE_HIGH,
+) -> tuple[float, float]:
+    """``(width, height)`` of one cell of a ``grid_shape`` grid over the workspace ``[low, high]``
+    (default ``W``: 0.4, 0.48)."""
     rows, cols = grid_shape
-    w, h = WORKSPACE_HIGH - WORKSPACE_LOW
+    w, h = np.asarray(high) - np.asarray(low)
     return float(w / cols), float(h / rows)
 
 
@@ -179,31 +185,46 @@ def probe_indices(P: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, ..
     return r_lo, r_hi, c_lo, c_hi
 
 
-def cell_index(P: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """``(rows, cols)`` int arrays of the half-open cells containing ``P`` (..., 2), clipped."""
+def cell_index(
+    P: np.ndarray,
+    shape: tuple[int, int],
+    low: np.ndarray = WORKSPACE_LOW,
+    high: np.ndarray = WORKSPACE_HIGH,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(rows, cols)`` int arrays of the half-open cells containing ``P`` (..., 2), clipped
+    (grid over the workspace ``[low, high]``, default ``W``)."""
     rows, cols = shape
-    w, h = cell_size(shape)
-    col = np.clip(np.floor((P[..., 0] - WORKSPACE_LOW[0]) / w), 0, cols - 1)
-    row = np.clip(np.floor((P[..., 1] - WORKSPACE_LOW[1]) / h), 0, rows - 1)
+    w, h = cell_size(shape, low, high)
+    col = np.clip(np.floor((P[..., 0] - low[0]) / w), 0, cols - 1)
+    row = np.clip(np.floor((P[..., 1] - low[1]) / h), 0, rows - 1)
     return np.asarray(row, dtype=np.intp), np.asarray(col, dtype=np.intp)
 
 
-def cell_bounds(row: int, col: int, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """``(low, high)`` corners (each shape (2,)) of cell ``(row, col)`` of a ``shape`` grid.
+def cell_bounds(
+    row: int,
+    col: int,
+    shape: tuple[int, int],
+    w_low: np.ndarray = WORKSPACE_LOW,
+    w_high: np.ndarray = WORKSPACE_HIGH,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(low, high)`` corners (each shape (2,)) of cell ``(row, col)`` of a ``shape`` grid over
+    the workspace ``[w_low, w_high]`` (default ``W``).
 
-    The last row / column end exactly on ``W``'s upper edges.
+    The last row / column end exactly on the workspace's upper edges.
     """
     rows, cols = shape
-    w, h = cell_size(shape)
-    low = WORKSPACE_LOW + np.array([col * w, row * h])
+    w, h = cell_size(shape, w_low, w_high)
+    low = w_low + np.array([col * w, row * h])
     high = np.array([low[0] + w, low[1] + h])
     if col == cols - 1:
-        high[0] = WORKSPACE_HIGH[0]
+        high[0] = w_high[0]
     if row == rows - 1:
-        high[1] = WORKSPACE_HIGH[1]
+        high[1] = w_high[1]
     return low, high
 
 
-def in_workspace(P: np.ndarray) -> np.ndarray:
-    """Bool (...,): points ``P`` (..., 2) inside the closed workspace ``W``."""
-    return np.all((P >= WORKSPACE_LOW) & (P <= WORKSPACE_HIGH), axis=-1)
+def in_workspace(
+    P: np.ndarray, low: np.ndarray = WORKSPACE_LOW, high: np.ndarray = WORKSPACE_HIGH
+) -> np.ndarray:
+    """Bool (...,): points ``P`` (..., 2) inside the closed workspace ``[low, high]`` (``W``)."""
+    return np.all((P >= low) & (P <= high), axis=-1)

@@ -5,22 +5,24 @@ obstacle cells ``SO``, goal cells ``g``, the controlled agent's start pose ``x_a
 uncontrolled agents' start poses ``x_o``, on the grid of :mod:`nmpc_gap.arena.grid` (whose module
 docstring states the cell, obstacle and goal edge conventions). :class:`SceneDistribution` /
 :func:`sample_scene` draw uniformly from ``D`` (the paper's three rules), and :func:`barrier` is
-eq. (robotarium_barrier).
+eq. (robotarium_barrier). A scene may also have a general geometry (its own workspace,
+rectangles, circles, goal regions and points, agents' radii: :mod:`nmpc_gap.arena.geometry`).
 """
 
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from functools import cached_property
 from typing import Any, ClassVar
 
 import numpy as np
 
-from nmpc_gap.arena import grid
+from nmpc_gap.arena import geometry, grid
+from nmpc_gap.arena.geometry import Rectangle, Shape
 from nmpc_gap.arena.grid import (
+    EDGE_TOLERANCE,
     GRID_SHAPE,
     WORKSPACE_DIAGONAL,
     WORKSPACE_HIGH,
@@ -30,13 +32,25 @@ from nmpc_gap.arena.grid import (
     check_grid_shape,
     check_points,
 )
-from nmpc_gap.arena.unicycle import wrap_angle
+from nmpc_gap.arena.scene_fields import (
+    check_general,
+    check_pose,
+    check_radii,
+    check_shapes,
+    check_workspace,
+    frozen_array,
+    geometry_dict,
+    geometry_kwargs,
+    radius_excess,
+    reachable_cells,
+)
+from nmpc_gap.arena.unicycle import COLLISION_DISTANCE, ROBOT_RADIUS
 from nmpc_gap.certify._validation import (
     as_generator,
     check_nonnegative_float,
     check_positive_int,
 )
-from nmpc_gap.certify.records import CertificateError, SerializableCertificate
+from nmpc_gap.certify.records import NOT_SERIALISED, CertificateError, SerializableCertificate
 
 __all__ = [
     "BARRIER_MARGIN",
@@ -55,27 +69,6 @@ BARRIER_OBSTACLE_VALUE: float = -5.0
 """Value of ``h`` inside a static obstacle (and outside ``W``)."""
 
 _TWO_PI = 2.0 * math.pi
-
-
-def _pose(name: str, value: Any) -> tuple[float, float, float]:
-    if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
-        raise TypeError(f"{name} must be a pose (x, y, heading), got {value!r:.80}")
-    if len(value) != 3 or not all(
-        isinstance(v, numbers.Real) and not isinstance(v, bool) for v in value
-    ):
-        raise TypeError(
-            f"{name} must be a pose of three real numbers (x, y, heading), got {value!r}"
-        )
-    x, y, th = (float(v) for v in value)
-    if not all(math.isfinite(v) for v in (x, y, th)):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    lo, hi = WORKSPACE_LOW, WORKSPACE_HIGH
-    if not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1]):
-        raise ValueError(
-            f"{name} position ({x}, {y}) is outside the workspace "
-            f"[{lo[0]}, {hi[0]}] x [{lo[1]}, {hi[1]}]"
-        )
-    return x, y, float(wrap_angle(th))
 
 
 # --------------------------------------------------------------------------------------- Scene
@@ -100,7 +93,29 @@ class Scene(SerializableCertificate):
     others : sequence of (x, y, heading)
         Start poses ``x_o`` of the uncontrolled agents (any number, including none).
     grid_shape : (rows, cols)
-        Grid laid over ``W``; default ``(5, 8)``.
+        Grid laid over the workspace; default ``(5, 8)``.
+    workspace : Rectangle, optional
+        The closed workspace; default (``None``) the paper's ``W = [-1.6, 1.6] x [-1.2, 1.2]``.
+        A rectangle equal to ``W`` is stored as ``None``.
+    obstacle_shapes : sequence of Rectangle / Circle
+        Static obstacles besides the cells (open sets; :mod:`nmpc_gap.arena.geometry`).
+    goal_shapes : sequence of Rectangle / Circle / Point
+        Goal regions besides the cells (closed; a :class:`~.geometry.Point` is a disc of radius
+        ``tolerance``).
+    agent_radius : float
+        Radius of the controlled agent (default ``ROBOT_RADIUS = 0.055`` m).
+    other_radii : sequence of float, optional
+        Radius of each uncontrolled agent (default ``ROBOT_RADIUS`` each). Two agents collide
+        closer than the sum of their radii; the barrier ``h`` keeps the paper's extra clearance
+        (``margin - 2 ROBOT_RADIUS = 0.07`` m) beyond that sum (:func:`barrier`).
+
+    A scene with the paper's workspace and no shapes is a *grid scene* (:attr:`is_grid`): every
+    number about it (masks, ``S``, feasibility, ``to_dict``) is what it was before shapes
+    existed. Any other scene is *general*: its obstacles are the union of its obstacle cells
+    (cells of the grid over its workspace) and shapes, its goals likewise, ``S`` comes from the
+    general lattice builder (:mod:`nmpc_gap.arena.lattice`), its masks are rasterisations
+    (:func:`~.geometry.rasterise`), and the constructor also refuses a goal whose centre lies in
+    an obstacle and an agent starting in an obstacle.
     """
 
     obstacles: tuple[tuple[int, int], ...]
@@ -108,6 +123,11 @@ class Scene(SerializableCertificate):
     agent: tuple[float, float, float]
     others: tuple[tuple[float, float, float], ...] = ()
     grid_shape: tuple[int, int] = GRID_SHAPE
+    workspace: Rectangle | None = field(default=None, metadata=NOT_SERIALISED)
+    obstacle_shapes: tuple[Shape, ...] = field(default=(), metadata=NOT_SERIALISED)
+    goal_shapes: tuple[Shape, ...] = field(default=(), metadata=NOT_SERIALISED)
+    agent_radius: float = field(default=ROBOT_RADIUS, metadata=NOT_SERIALISED)
+    other_radii: tuple[float, ...] | None = field(default=None, metadata=NOT_SERIALISED)
 
     KIND: ClassVar[str] = "nmpc_gap.Scene"
     SCHEMA_VERSION: ClassVar[int] = 1
@@ -122,30 +142,57 @@ class Scene(SerializableCertificate):
                 f"obstacles and goals must be disjoint, both contain {both[0]}"
                 + (f" (and {len(both) - 1} more)" if len(both) > 1 else "")
             )
-        agent = _pose("agent", self.agent)
+        ws = check_workspace(self.workspace)
+        object.__setattr__(self, "workspace", ws)
+        lo, hi = self.workspace_low, self.workspace_high
+        agent = check_pose("agent", self.agent, lo, hi)
         if isinstance(self.others, str | bytes) or not isinstance(
             self.others, Sequence | np.ndarray
         ):
             raise TypeError(
                 f"others must be a sequence of poses (x, y, heading), got {self.others!r:.80}"
             )
-        others = tuple(_pose(f"others[{k}]", p) for k, p in enumerate(self.others))
+        others = tuple(check_pose(f"others[{k}]", p, lo, hi) for k, p in enumerate(self.others))
+        obs_shapes = check_shapes("obstacle_shapes", self.obstacle_shapes, lo, hi, points=False)
+        goal_shapes = check_shapes("goal_shapes", self.goal_shapes, lo, hi, points=True)
+        agent_radius = check_nonnegative_float("agent_radius", self.agent_radius)
+        radii = check_radii(self.other_radii, len(others))
         object.__setattr__(self, "grid_shape", shape)
         object.__setattr__(self, "obstacles", obstacles)
         object.__setattr__(self, "goals", goals)
         object.__setattr__(self, "agent", agent)
         object.__setattr__(self, "others", others)
+        object.__setattr__(self, "obstacle_shapes", obs_shapes)
+        object.__setattr__(self, "goal_shapes", goal_shapes)
+        object.__setattr__(self, "agent_radius", agent_radius)
+        object.__setattr__(self, "other_radii", radii)
+        if not self.is_grid:
+            check_general(self)
 
     # pickling / copying carry only the fields (the cached masks are rebuilt on demand)
     def __reduce__(self) -> tuple[Any, ...]:
-        return (type(self), (self.obstacles, self.goals, self.agent, self.others, self.grid_shape))
+        return (type(self), (self.obstacles, self.goals, self.agent, self.others, self.grid_shape,
+                             self.workspace, self.obstacle_shapes, self.goal_shapes,
+                             self.agent_radius, self.other_radii))
 
     # ------------------------------------------------------------------ (de)serialisation
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON dict; a grid scene with default radii has exactly the fields of schema 1,
+        any other scene adds a ``"geometry"`` entry (workspace, shapes, radii)."""
+        out = super().to_dict()
+        if not (self.is_grid and self.has_default_radii):
+            out["geometry"] = geometry_dict(self)
+        return out
+
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Scene:
         """Inverse of :meth:`to_dict`; a malformed field raises :class:`CertificateError`."""
         try:
-            return super().from_dict(data)
+            cls.validate_dict(data)
+            kwargs = {name: data[name] for name in cls.schema()}
+            if data.get("geometry") is not None:
+                kwargs.update(geometry_kwargs(data["geometry"]))
+            return cls(**kwargs)
         except CertificateError:
             raise
         except (TypeError, ValueError) as exc:
@@ -163,7 +210,66 @@ class Scene(SerializableCertificate):
     @property
     def cell_size(self) -> tuple[float, float]:
         """``(width, height)`` of a cell in metres: ``(0.4, 0.48)`` for the 5 x 8 grid."""
-        return cell_size(self.grid_shape)
+        return cell_size(self.grid_shape, self.workspace_low, self.workspace_high)
+
+    @cached_property
+    def is_grid(self) -> bool:
+        """The paper's workspace and no shapes (obstacles and goals are cells only)."""
+        return self.workspace is None and not self.obstacle_shapes and not self.goal_shapes
+
+    @cached_property
+    def has_default_radii(self) -> bool:
+        """Every agent has radius ``ROBOT_RADIUS`` (the barrier is the paper's)."""
+        return self.agent_radius == ROBOT_RADIUS and all(
+            r == ROBOT_RADIUS for r in (self.other_radii or ())
+        )
+
+    @cached_property
+    def workspace_low(self) -> np.ndarray:
+        """Lower-left corner of the workspace (``WORKSPACE_LOW`` for the paper's ``W``)."""
+        return WORKSPACE_LOW if self.workspace is None else frozen_array(self.workspace.low)
+
+    @cached_property
+    def workspace_high(self) -> np.ndarray:
+        """Upper-right corner of the workspace (read-only)."""
+        return WORKSPACE_HIGH if self.workspace is None else frozen_array(self.workspace.high)
+
+    @cached_property
+    def workspace_diagonal(self) -> float:
+        """Length of the workspace's diagonal (4 m for ``W``)."""
+        if self.workspace is None:
+            return WORKSPACE_DIAGONAL
+        return float(np.hypot(*(self.workspace_high - self.workspace_low)))
+
+    @cached_property
+    def obstacle_regions(self) -> tuple[Shape, ...]:
+        """Every obstacle as a shape: the cells as rectangles, then :attr:`obstacle_shapes`."""
+        return self._cell_rectangles(self.obstacles) + self.obstacle_shapes
+
+    @cached_property
+    def goal_regions(self) -> tuple[Shape, ...]:
+        """Every goal as a shape: the cells as rectangles, then :attr:`goal_shapes`."""
+        return self._cell_rectangles(self.goals) + self.goal_shapes
+
+    def _cell_rectangles(self, cells: tuple[tuple[int, int], ...]) -> tuple[Shape, ...]:
+        out = []
+        for r, c in cells:
+            low, high = self.cell_bounds(r, c)
+            out.append(Rectangle(tuple(low.tolist()), tuple(high.tolist())))
+        return tuple(out)
+
+    @property
+    def layout_key(self) -> tuple[Any, ...]:
+        """Hashable static geometry (what ``S`` depends on): cells, grid, workspace, shapes."""
+        return (self.obstacles, self.goals, self.grid_shape, self.workspace,
+                self.obstacle_shapes, self.goal_shapes)
+
+    def collision_distances(self) -> np.ndarray:
+        """``(m,)``: the controlled agent collides with uncontrolled agent ``o`` closer than
+        ``agent_radius + other_radii[o]`` (``COLLISION_DISTANCE`` = 0.11 m by default)."""
+        if self.has_default_radii:
+            return np.full(len(self.others), COLLISION_DISTANCE)
+        return self.agent_radius + np.array(self.other_radii or (), dtype=float)
 
     @property
     def agent_position(self) -> np.ndarray:
@@ -177,13 +283,15 @@ class Scene(SerializableCertificate):
 
     @cached_property
     def obstacle_mask(self) -> np.ndarray:
-        """Read-only bool array (rows, cols), ``[row, col]`` True for obstacle cells."""
-        return self._mask(self.obstacles)
+        """Read-only bool array (rows, cols), ``[row, col]`` True for obstacle cells (general
+        scene: also the cells its obstacle shapes cover, :func:`~.geometry.rasterise`)."""
+        return self._mask(self.obstacles, self.obstacle_shapes)
 
     @cached_property
     def goal_mask(self) -> np.ndarray:
-        """Read-only bool array (rows, cols), ``[row, col]`` True for goal cells."""
-        return self._mask(self.goals)
+        """Read-only bool array (rows, cols), ``[row, col]`` True for goal cells (general scene:
+        also the cells its goal shapes cover)."""
+        return self._mask(self.goals, self.goal_shapes)
 
     @cached_property
     def free_mask(self) -> np.ndarray:
@@ -201,11 +309,14 @@ class Scene(SerializableCertificate):
         """
         return grid.padded_masks(self.obstacle_mask, self.goal_mask)
 
-    def _mask(self, cells: tuple[tuple[int, int], ...]) -> np.ndarray:
+    def _mask(self, cells: tuple[tuple[int, int], ...], shapes: tuple[Shape, ...]) -> np.ndarray:
         m = np.zeros(self.grid_shape, dtype=bool)
         if cells:
             r, c = np.array(cells).T
             m[r, c] = True
+        if shapes:
+            m |= geometry.rasterise(shapes, self.workspace_low, self.workspace_high,
+                                    self.grid_shape)
         m.setflags(write=False)
         return m
 
@@ -215,7 +326,8 @@ class Scene(SerializableCertificate):
         Cells are half-open ``[x0, x1) x [y0, y1)``; the top and right edges of ``W`` belong to
         the last row / column and points outside ``W`` are clipped to the nearest cell.
         """
-        return grid.cell_index(check_points("points", points), self.grid_shape)
+        return grid.cell_index(check_points("points", points), self.grid_shape,
+                               self.workspace_low, self.workspace_high)
 
     def in_obstacle(self, points: Any) -> np.ndarray:
         """Bool (...,): ``points`` inside the (open) union of obstacle cells.
@@ -226,6 +338,9 @@ class Scene(SerializableCertificate):
         obstacle; :mod:`nmpc_gap.arena.distance_field` closes that zero-width corridor for paths.)
         """
         P = check_points("points", points)
+        if not self.is_grid:
+            return geometry.in_union_interior(P, self.obstacle_regions, self.workspace_low,
+                                              self.workspace_high, EDGE_TOLERANCE)
         pad, _ = self.padded_masks
         r_lo, r_hi, c_lo, c_hi = grid.probe_indices(P, self.grid_shape)
         blocked = pad[r_lo, c_lo] & pad[r_lo, c_hi] & pad[r_hi, c_lo] & pad[r_hi, c_hi]
@@ -234,18 +349,21 @@ class Scene(SerializableCertificate):
     def in_goal(self, points: Any) -> np.ndarray:
         """Bool (...,): ``points`` inside a closed goal cell (edges and corners included)."""
         P = check_points("points", points)
+        if not self.is_grid:
+            return geometry.in_any(P, self.goal_regions, EDGE_TOLERANCE)
         _, pad = self.padded_masks
         r_lo, r_hi, c_lo, c_hi = grid.probe_indices(P, self.grid_shape)
         return pad[r_lo, c_lo] | pad[r_lo, c_hi] | pad[r_hi, c_lo] | pad[r_hi, c_hi]
 
     def in_workspace(self, points: Any) -> np.ndarray:
-        """Bool (...,): ``points`` inside the closed workspace ``W``."""
-        return grid.in_workspace(check_points("points", points))
+        """Bool (...,): ``points`` inside the closed workspace (``W`` for a grid scene)."""
+        return grid.in_workspace(check_points("points", points), self.workspace_low,
+                                 self.workspace_high)
 
     def cell_bounds(self, row: int, col: int) -> tuple[np.ndarray, np.ndarray]:
         """``(low, high)`` corners (each shape (2,)) of cell ``(row, col)``."""
         r, c = grid.check_cell(row, col, self.grid_shape)
-        return grid.cell_bounds(r, c, self.grid_shape)
+        return grid.cell_bounds(r, c, self.grid_shape, self.workspace_low, self.workspace_high)
 
     def cell_center(self, row: int, col: int) -> np.ndarray:
         """Centre (x, y) of cell ``(row, col)``, shape (2,)."""
@@ -267,21 +385,11 @@ class Scene(SerializableCertificate):
             row, col = self.cell_index(self.agent_position)
             start = (int(row), int(col))
         r0, c0 = grid.check_cell(*start, self.grid_shape)
-        return _reachable(~self.obstacle_mask, r0, c0)
+        return reachable_cells(~self.obstacle_mask, r0, c0)
 
     def goal_reachable(self) -> bool:
         """Rule (3): a 4-connected path of non-obstacle cells joins the agent's cell to a goal."""
         return bool(np.any(self.reachable_mask() & self.goal_mask))
-
-
-def _reachable(passable: np.ndarray, r0: int, c0: int) -> np.ndarray:
-    """Cells 4-connected to ``(r0, c0)`` within ``passable`` (empty if the start is blocked)."""
-    from scipy import ndimage
-
-    if not passable[r0, c0]:
-        return np.zeros_like(passable)
-    labels, _ = ndimage.label(passable)  # default structure = 4-connectivity in 2-D
-    return labels == labels[r0, c0]
 
 
 # --------------------------------------------------------------------------- SceneDistribution
@@ -416,9 +524,14 @@ def barrier(
     """The barrier ``h`` of eq. (robotarium_barrier), vectorised.
 
     ``h(p) = -5`` if ``p`` is in a static obstacle (see :meth:`Scene.in_obstacle`) or outside
-    ``W``, else ``min_o ||p - p_o|| - margin`` over the uncontrolled agents. With no
-    uncontrolled agent, ``h`` is :data:`WORKSPACE_DIAGONAL` (4.0) outside obstacles: finite,
-    positive, and larger than any value an agent inside ``W`` could give.
+    the workspace, else ``min_o ||p - p_o|| - margin`` over the uncontrolled agents. With no
+    uncontrolled agent, ``h`` is the workspace's diagonal (4.0 for ``W``) outside obstacles:
+    finite, positive, and larger than any value an agent inside the workspace could give.
+
+    Radii: ``margin`` is the paper's distance for two agents of radius ``ROBOT_RADIUS``; a scene
+    whose agents have other radii uses ``||p - p_o|| - margin - (r_a + r_o - 2 ROBOT_RADIUS)``,
+    i.e. the sum of the radii plus the paper's clearance ``margin - 2 ROBOT_RADIUS``. With the
+    default radii that extra term is exactly 0 (and not computed): the paper's number.
 
     Parameters
     ----------
@@ -449,7 +562,7 @@ def barrier(
         )
     blocked = scene.in_obstacle(P) | ~scene.in_workspace(P)
     if O.shape[-2] == 0:
-        h = np.full(P.shape[:-1], WORKSPACE_DIAGONAL)
+        h = np.full(P.shape[:-1], scene.workspace_diagonal)
     else:
         try:
             lead = np.broadcast_shapes(P.shape[:-1], O.shape[:-2])
@@ -459,7 +572,11 @@ def barrier(
                 f"positions' leading shape {P.shape[:-1]}"
             ) from None
         d = P[..., None, :] - O  # (..., m, 2)
-        h = np.sqrt(np.min(np.einsum("...i,...i->...", d, d), axis=-1)) - margin
+        if scene.has_default_radii:
+            h = np.sqrt(np.min(np.einsum("...i,...i->...", d, d), axis=-1)) - margin
+        else:
+            extra = radius_excess(scene.agent_radius, scene.other_radii, O.shape[-2])
+            h = np.min(np.sqrt(np.einsum("...i,...i->...", d, d)) - extra, axis=-1) - margin
         h = np.broadcast_to(h, lead)
         blocked = np.broadcast_to(blocked, lead)
     return np.where(blocked, BARRIER_OBSTACLE_VALUE, h)

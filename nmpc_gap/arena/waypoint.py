@@ -30,7 +30,10 @@ an approaching robot instead of waiting for it, and stops and turns when nothing
 State: :meth:`PercentileMPC.act` plans from the environment's exact float64 state
 (``info["agent_state"]``, ``info["others_state"]``) when ``info`` has it, else from the float32
 observation; rounding a pose to float32 moves it by up to ~1e-7 m, enough for a rollout that
-stops on an obstacle's edge to end inside it.
+stops on an obstacle's edge to end inside it. Without ``info`` it rebuilds the scene from the
+observation's masks; on a vector env's batched observation it returns a batch of controls.
+
+The same problem as a generic :class:`~nmpc_gap.SamplingMPC`: :mod:`.waypoint_sampling`.
 """
 
 from __future__ import annotations
@@ -48,6 +51,13 @@ from nmpc_gap._version import __version__
 from nmpc_gap.arena.distance_field import DistanceField, distance_field
 from nmpc_gap.arena.fallback import fallback_controls, safest_control
 from nmpc_gap.arena.grid import EDGE_TOLERANCE, WORKSPACE_HIGH, WORKSPACE_LOW
+from nmpc_gap.arena.kernel_support import kernel_unsupported
+from nmpc_gap.arena.observations import (
+    NEEDS,
+    observation_batch_size,
+    scene_from_observation,
+    split_batch,
+)
 from nmpc_gap.arena.scene import Scene, SceneDistribution, barrier
 from nmpc_gap.arena.unicycle import DT, U_HIGH, U_LOW, lyapunov_rollout
 from nmpc_gap.certify._validation import (
@@ -59,6 +69,7 @@ from nmpc_gap.certify._validation import (
 from nmpc_gap.certify.percentile import percentile_minimize
 from nmpc_gap.certify.spaces import Annulus
 from nmpc_gap.mpc.certificate import CalibrationCertificate, KeySource, config_hash
+from nmpc_gap.mpc.family import check_attachable
 from nmpc_gap.mpc.solution import MPCSolution
 
 __all__ = [
@@ -100,6 +111,13 @@ def _layout_cached(obstacles: tuple, goals: tuple, grid_shape: tuple) -> _Layout
 
 
 def _layout(scene: Scene) -> _Layout:
+    if not scene.is_grid:  # general geometry: S from the general lattice, goal-region centres
+        f = distance_field(scene)
+        centres = np.array([g.centre for g in scene.goal_regions], dtype=float).reshape(-1, 2)
+        lattice = np.array([f.xs[0], f.ys[0], f.xs[-1], f.ys[-1],
+                            (f.xs.size - 1) / (f.xs[-1] - f.xs[0]),
+                            (f.ys.size - 1) / (f.ys[-1] - f.ys[0])])  # fmt: skip
+        return _Layout(f, centres, scene.padded_masks[0], scene.cell_size, lattice)
     return _layout_cached(scene.obstacles, scene.goals, scene.grid_shape)
 
 
@@ -211,7 +229,11 @@ class WaypointProblem:
         Planar velocities for ``others_prediction="constant_velocity"`` (zero if omitted).
     kernel : {"auto", "numpy", "numba"}
         Implementation of :meth:`feasible`: the numpy reference, or the optional compiled kernel
-        (same results, ~10x faster); "auto" uses numba when it is installed.
+        (same results, ~10x faster); "auto" uses numba when it is installed. The kernel is the
+        built-in model only: a subclass overriding :meth:`rollout`, :meth:`feasible` or
+        :meth:`cost` (or a scene it cannot represent,
+        :func:`~nmpc_gap.arena.kernel_support.kernel_unsupported`) runs numpy under "auto" and
+        is refused under "numba".
 
     Attributes
     ----------
@@ -236,6 +258,14 @@ class WaypointProblem:
             raise ImportError("kernel='numba' needs numba: pip install 'nmpc-gap[fast]'")
         if not isinstance(scene, Scene):
             raise TypeError(f"scene must be a Scene, got {type(scene).__name__}")
+        custom = () if self._kernels is None else kernel_unsupported(
+            type(self), WaypointProblem, scene)
+        if custom:
+            if kernel == "numba":
+                raise ValueError(f"kernel='numba' is the compiled form of the built-in waypoint "
+                                 f"problem only, and this one has {', '.join(custom)}: use "
+                                 "kernel='numpy' (or 'auto', which then runs numpy)")
+            self._kernels = None  # never the built-in model in place of the user's parts
         self.scene = scene
         self.config = config if config is not None else MPCConfig()
         self.state = _pose("state", state)
@@ -255,7 +285,8 @@ class WaypointProblem:
         if not scene.in_workspace(self.state[:2]):
             raise ValueError(f"state must lie in the workspace W, got {self.state.tolist()}")
         # the pose is in W and the radii are checked by MPCConfig: no re-validation needed
-        self.space = Annulus.unchecked(self.state, c.r_min, c.r_max, WORKSPACE_LOW, WORKSPACE_HIGH)
+        self.space = Annulus.unchecked(self.state, c.r_min, c.r_max, scene.workspace_low,
+                                       scene.workspace_high)
         lay = _layout(scene)
         self.field = lay.field
         self._layout = lay
@@ -397,13 +428,15 @@ class PercentileMPC:
         return config_hash(self.configuration())
 
     def attach(self, certificate: CalibrationCertificate | str | os.PathLike[str], *,
-               verify_key: KeySource | None = None) -> None:
+               verify_key: KeySource | None = None, family: Any = None) -> None:
         """Attach a calibration certificate (object or JSON path); refuse a mismatched one.
 
         A path is loaded with every check of :mod:`nmpc_gap.mpc.certificate` (recomputed
         fields, ``gaps.npz`` beside it, content digest); an object gets the recomputation
         checks. With ``verify_key`` (a key file path, :class:`~nmpc_gap.mpc.signing.SigningKey`
-        or HMAC secret bytes) the certificate must carry a signature that verifies.
+        or HMAC secret bytes) the certificate must carry a signature that verifies. With
+        ``family`` (e.g. ``ArenaFamily()``) the certificate must also name that family
+        (:func:`nmpc_gap.mpc.family.check_family`); one made for another family is refused.
         """
         cert = certificate
         if not isinstance(cert, CalibrationCertificate):
@@ -413,7 +446,8 @@ class PercentileMPC:
             if verify_key is not None:
                 cert.verify(verify_key)
         cert.check_usable()
-        cert.check_matches(self.configuration())
+        check_attachable(cert, family, n_samples=self.config.n_samples,
+                         horizon=self.config.horizon, configuration=self.configuration())
         self.certificate = cert
 
     @classmethod
@@ -483,31 +517,41 @@ class PercentileMPC:
 
     @staticmethod
     def planning_state(
-        observation: dict[str, Any], info: dict[str, Any]
+        observation: dict[str, Any], info: dict[str, Any] | None = None
     ) -> tuple[Any, Any]:
         """``(agent pose, others' poses)`` to plan from: the environment's exact float64
         ``info["agent_state"]`` / ``info["others_state"]`` where present, else the (float32)
         ``observation["agent"]`` / ``observation["others"]``."""
+        info = {} if info is None else info
         try:
             state = info["agent_state"] if "agent_state" in info else observation["agent"]
             others = info["others_state"] if "others_state" in info else observation["others"]
         except (KeyError, TypeError):
-            raise ValueError(
-                "act needs the environment's observation (keys 'agent', 'others') "
-                "and info (key 'scene')"
-            ) from None
+            raise ValueError(NEEDS) from None
         return state, others
 
-    def act(self, observation: dict[str, Any], info: dict[str, Any]) -> np.ndarray:
-        """Control for a ``nmpc_gap/UnicycleGrid-v0`` observation and its ``info``, planned from
-        :meth:`planning_state` (the exact state in ``info`` when the environment provides it)."""
-        try:
-            scene = info["scene"]
-        except (KeyError, TypeError):
-            raise ValueError(
-                "act needs the environment's observation (keys 'agent', 'others') "
-                "and info (key 'scene')"
-            ) from None
+    def act(self, observation: dict[str, Any], info: dict[str, Any] | None = None) -> np.ndarray:
+        """Control for a ``nmpc_gap/UnicycleGrid-v0`` observation, planned from
+        :meth:`planning_state` (the exact state in ``info`` when given).
+
+        The scene is ``info["scene"]`` when given, else rebuilt from the observation's
+        ``obstacles`` / ``goals`` masks (:func:`~nmpc_gap.arena.observations.
+        scene_from_observation`, cached per layout): exact for the paper's grid scenes, while a
+        general scene's masks are only a rasterisation (pass ``info``). Without
+        ``info["others_velocity"]`` the others are predicted at rest. A vector env's batched
+        observation (``agent`` of shape (B, 3)) with its ``info`` gives a (B, 2) batch of
+        controls, one robot after the other.
+        """
+        size = observation_batch_size(observation)
+        if size is not None:
+            out = np.empty((size, 2))
+            for i, (obs_i, info_i) in enumerate(split_batch(observation, info, size)):
+                out[i] = self.act(obs_i, info_i)
+            return out
+        info = {} if info is None else info
+        scene = info.get("scene")
+        if scene is None:
+            scene = scene_from_observation(observation)
         state, others = self.planning_state(observation, info)
         vel = info.get("others_velocity")
         return self.solve(state, scene, others, others_velocity=vel).control

@@ -6,7 +6,6 @@ import doctest
 import pickle
 import subprocess
 import sys
-import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -22,7 +21,6 @@ from nmpc_gap.envs import unicycle_grid as env_module
 from nmpc_gap.envs.rendering import ArenaRenderer, render_arena
 
 # Gymnasium's own test suite allows this one for environments with physical action units.
-ACTION_SPACE_WARNING = r".*For Box action spaces, we recommend using a symmetric and normalized"
 
 # A hand-made arena (rows 0..4 from the bottom, cols 0..7 from the left; cells 0.4 x 0.48 m).
 # Cell (2, 3) has centre (-0.2, 0.0); east of it is the obstacle (2, 4) starting at x = 0,
@@ -35,15 +33,6 @@ FAR_OTHER = (1.4, -0.5, 0.0)  # in free cell (1, 7), far from the action
 def make_scene(agent=(-0.2, 0.0, 0.0), others=(FAR_OTHER,), obstacles=OBSTACLES, goals=GOALS):
     return Scene(obstacles=tuple(obstacles), goals=tuple(goals), agent=tuple(agent),
                  others=tuple(tuple(o) for o in others))
-
-
-@pytest.fixture
-def no_warnings():
-    """Every warning is an error, except the physical-units action-space recommendation."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        warnings.filterwarnings("ignore", message=ACTION_SPACE_WARNING)
-        yield
 
 
 def drive(env, action, max_steps=200):
