@@ -8,9 +8,14 @@ with a Clopper-Pearson interval. The three ``N_p`` share environments and refere
 paper's single validation set. The paper reports that the bound exceeds the cutoff in every case,
 falls as ``N_p`` grows, and is about 0.03 m at ``N_p = 300``.
 
-``--quick`` runs the same pipeline on 40 calibration and 200 validation environments; with
-``R = 40`` the certificate's confidence is only ``1 - 0.99**40 = 0.33``, so the quick run is a
-smoke test of the pipeline, not of the theorem.
+Beside the paper's setting it certifies the *tight* one: ``R = 5000`` environments at
+confidence 0.99 with the largest rank ``k`` that still reaches it (``k = 34``: the 34-th largest
+gap instead of the maximum, :func:`~nmpc_gap.calibration.ranks.choose_rank`), checked against
+the same validation gaps (they depend on the controller and the seed only).
+
+``--quick`` runs the same pipeline on 40 calibration and 200 validation environments (tight: 60
+at confidence 0.1, rank 2); with ``R = 40`` the certificate's confidence is only
+``1 - 0.99**40 = 0.33``, so the quick run is a smoke test of the pipeline, not of the theorem.
 """
 
 from __future__ import annotations
@@ -20,7 +25,10 @@ import pathlib
 from dataclasses import asdict, dataclass
 from typing import Any
 
+import numpy as np
+
 from nmpc_gap import reporting
+from nmpc_gap.certify.binomial import clopper_pearson
 from nmpc_gap.experiments import report
 
 __all__ = ["NMPCConfig", "run"]
@@ -43,13 +51,18 @@ class NMPCConfig:
     """Fresh validation environments."""
     epsilon: float = 0.01
     """Theorem 3's epsilon."""
+    tight_environments: int = 5000
+    """``R`` of the tight (rank-k) calibration; 0 skips it."""
+    tight_confidence: float = 0.99
+    """Confidence the tight calibration's rank must reach."""
     workers: int = max(1, min(2, os.cpu_count() or 1))
     """Process-pool workers for calibration and validation."""
 
     @classmethod
     def quick(cls) -> NMPCConfig:
         """The test-suite version."""
-        return cls(n_environments=40, n_validation=200)
+        return cls(n_environments=40, n_validation=200, tight_environments=60,
+                   tight_confidence=0.1)
 
 
 def run(
@@ -74,6 +87,20 @@ def run(
     for n, cert in certs.items():
         cert.to_json(cert_dir / f"certificate_np{n}.json")
     t_cal = job.elapsed
+    tight = {}
+    if config.tight_environments:
+        tight = run_calibration(
+            config.tight_environments,
+            list(config.n_samples),
+            config.epsilon,
+            confidence=config.tight_confidence,
+            seed=seed,
+            workers=config.workers,
+            progress=progress,
+        ).certificates
+        for n, cert in tight.items():
+            cert.to_json(cert_dir / f"certificate_tight_np{n}.json")
+    t_tight = job.elapsed - t_cal
     results = validate_many(
         [certs[n] for n in config.n_samples],
         config.n_validation,
@@ -81,7 +108,7 @@ def run(
         workers=config.workers,
         progress=progress,
     )
-    t_val = job.elapsed - t_cal
+    t_val = job.elapsed - t_cal - t_tight
     fig = plot_validation(list(results.values()))
     fig.suptitle(
         f"Theorem 3 for the percentile NMPC: R = {config.n_environments} calibration "
@@ -94,14 +121,18 @@ def run(
     bounds = [r["bound"] for r in rows]
     decreasing = all(a >= b for a, b in zip(bounds, bounds[1:], strict=False))
     covered = all(r["bound_covers_cutoff"] for r in rows)
+    tight_rows = [_tight_row(n, tight[n], results[n]) for n in config.n_samples if n in tight]
     md = _markdown(config, table, covered, decreasing)
+    if tight_rows:
+        md += "\n\n" + _tight_markdown(config, tight_rows, t_tight)
     data = {
         "config": asdict(config),
         "rows": rows,
+        "tight_rows": tight_rows,
         "bound_covers_cutoff_all": covered,
         "bound_decreasing": decreasing,
         "paper_bound_np300": PAPER_BOUND_NP300,
-        "timing_s": {"calibration": t_cal, "validation": t_val},
+        "timing_s": {"calibration": t_cal, "tight_calibration": t_tight, "validation": t_val},
     }
     return job.finish(markdown=md, data=data)
 
@@ -124,6 +155,53 @@ def _row(n: int, cert: Any, val: Any) -> dict[str, Any]:
         "median_gap": float(val.to_dict()["gap_summary"]["median"] or 0.0),
         "reference": cert.reference.get("dense_check"),
     }
+
+
+def _tight_row(n: int, cert: Any, val: Any) -> dict[str, Any]:
+    """The tight certificate of ``N_p = n`` against the shared validation gaps."""
+    gaps = np.asarray(val.gaps, dtype=float)
+    under = int(np.sum(gaps <= cert.bound))
+    lo, hi = clopper_pearson(under, gaps.size, val.interval_level) if gaps.size else (0.0, 1.0)
+    return {
+        "n_samples": n,
+        "n_environments": cert.n_environments,
+        "rank": cert.rank,
+        "bound": cert.bound,
+        "confidence": cert.confidence,
+        "cutoff_99": val.cutoff,
+        "ratio_to_cutoff": cert.bound / val.cutoff if val.cutoff > 0 else None,
+        "fraction_under": under / gaps.size if gaps.size else None,
+        "interval": [lo, hi],
+        "bound_covers_cutoff": cert.bound >= val.cutoff,
+        "validation_environments": int(gaps.size),
+        "calibration_failures": cert.failures,
+    }
+
+
+def _tight_markdown(config: NMPCConfig, rows: list[dict[str, Any]], seconds: float) -> str:
+    bounds = [r["bound"] for r in rows]
+    falling = all(a > b for a, b in zip(bounds, bounds[1:], strict=False))
+    table = [[r["n_samples"], r["n_environments"], r["rank"], reporting.fmt(r["bound"]),
+              f"{r['confidence']:.4f}", reporting.fmt(r["cutoff_99"]),
+              reporting.fmt(r["ratio_to_cutoff"]),
+              f"{r['fraction_under']:.5f} [{r['interval'][0]:.5f}, {r['interval'][1]:.5f}]"]
+             for r in rows]
+    return "\n".join([
+        f"### Tight setting: R = {config.tight_environments}, rank k at confidence "
+        f"{config.tight_confidence}",
+        "",
+        f"The k-th largest of R = {config.tight_environments} gaps, k the largest rank with "
+        f"P[Bin(R, {config.epsilon}) >= k] >= {config.tight_confidence} "
+        f"(`nmpc-gap calibrate --environments {config.tight_environments} --samples "
+        f"{' '.join(str(n) for n in config.n_samples)} --confidence {config.tight_confidence}`; "
+        f"{seconds:.0f} s), against the same validation gaps.",
+        "",
+        reporting.markdown_table(["N_p", "R", "rank k", "certified bound (m)", "confidence",
+                                  "empirical 99 % cutoff (m)", "bound / cutoff",
+                                  "P[gap <= bound] (95 % CP)"], table),
+        "",
+        f"Bound falls as N_p grows: **{'yes' if falling else 'no'}**.",
+    ])
 
 
 def _table_row(n: int, cert: Any, val: Any) -> list[Any]:
