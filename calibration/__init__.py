@@ -5,6 +5,9 @@ Paper Section III-B (Theorem 3) and IV-C. The main entry points:
 * :func:`calibrate` — certify the per-step optimality gap over R sampled environments: one
   :class:`~nmpc_gap.mpc.certificate.CalibrationCertificate`; :func:`run_calibration` — several
   ``N_p`` on shared environments, the whole :class:`CalibrationRun` (records, gaps, ``save()``);
+* ``family=`` (both) — certify your own controller: any object with ``name`` and
+  ``sample(rng)`` returning a problem with ``.cost(Z)`` and ``.space``
+  (:mod:`nmpc_gap.mpc.family`; :class:`ArenaFamily` is the built-in arena, the default);
 * :func:`validate` — check a certificate on fresh environments (the paper's Fig. 4), one
   :class:`ValidationResult`; :func:`validate_many` — several certificates on shared
   environments;
@@ -43,7 +46,10 @@ from typing import TYPE_CHECKING, Any
 from nmpc_gap.calibration.checkpoint import Checkpoint, CheckpointError
 from nmpc_gap.calibration.driver import calibrate, run_calibration
 from nmpc_gap.calibration.executors import DaskExecutor
+from nmpc_gap.calibration.family import ArenaFamily, load_family
+from nmpc_gap.calibration.family_reference import FamilyReferenceSettings
 from nmpc_gap.calibration.options import CalibrationOptions, ExecutionOptions
+from nmpc_gap.calibration.ranks import ConfidenceUnreachableError, RankChoice, choose_rank
 from nmpc_gap.calibration.run import CalibrationRun
 from nmpc_gap.calibration.spec import ClosedLoopSettings, DenseCheckSettings
 from nmpc_gap.calibration.validation import (
@@ -82,11 +88,15 @@ _LAZY = {
 }
 
 __all__ = [
+    "ArenaFamily",
+    "FamilyReferenceSettings",
+    "load_family",
     "bounds_data",
     "CalibrationOptions",
     "CalibrationRun",
     "Checkpoint",
     "CheckpointError",
+    "ConfidenceUnreachableError",
     "ClosedLoopSettings",
     "DaskExecutor",
     "DenseCheck",
@@ -95,8 +105,10 @@ __all__ = [
     "IpoptSettings",
     "ReferenceResult",
     "ReferenceSettings",
+    "RankChoice",
     "ValidationResult",
     "calibrate",
+    "choose_rank",
     "clopper_pearson",
     "dense_check",
     "plot_calibration",

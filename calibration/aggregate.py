@@ -1,7 +1,9 @@
 """From per-environment records to figures and certificates (paper Theorem 3).
 
 By Theorem 3 the largest of the R gaps bounds a fresh step's gap with probability ``1 - epsilon``
-at confidence ``1 - (1 - epsilon)^R`` (:meth:`nmpc_gap.RepeatedGapCertificate.from_gaps`).
+at confidence ``1 - (1 - epsilon)^R`` (:meth:`nmpc_gap.RepeatedGapCertificate.from_gaps`); the
+``k``-th largest does at confidence ``P[Bin(R, epsilon) >= k]`` (``rank``, chosen by
+:func:`~nmpc_gap.calibration.ranks.choose_rank`).
 :func:`build_certificates` makes one :class:`~nmpc_gap.mpc.certificate.CalibrationCertificate`
 per ``N_p``, whose ``config`` is exactly ``PercentileMPC(config=MPCConfig(n_samples=N_p, ...),
 scene_distribution=...).configuration()``, so :meth:`PercentileMPC.from_certificate` accepts it.
@@ -18,7 +20,9 @@ from typing import Any
 import numpy as np
 
 from nmpc_gap._version import __version__
+from nmpc_gap.calibration.family_environments import family_reference_figures
 from nmpc_gap.calibration.spec import RunSpec
+from nmpc_gap.certify._validation import check_positive_int
 from nmpc_gap.certify.binomial import clopper_pearson_upper
 from nmpc_gap.certify.repeated import RepeatedGapCertificate
 from nmpc_gap.mpc.certificate import CalibrationCertificate, config_hash, gaps_digest
@@ -151,6 +155,9 @@ def reference_figures(records: Sequence[dict[str, Any]], k: int,
     environments in which a dense uniform search beat the reference by more than 0.1 mm (target
     below 1 %), with its Clopper-Pearson 95 % upper limit.
     """
+    if spec.family is not None:  # a family other than the arena: its own reference figures
+        return family_reference_figures(records, k, spec, threshold=DENSE_THRESHOLD,
+                                        target=DENSE_TARGET)
     ok, _ = split_records(records)
     sv = np.array([r["search_value"][k] for r in ok])
     bs = np.array([r["best_sample"][k] for r in ok])
@@ -186,7 +193,8 @@ def _gap_summary_of(spec: RunSpec, ok: list[dict[str, Any]], k: int, gaps: np.nd
     summary["n_failed"] = n_failed
     # a consistency count: the controller scores waypoints inside obstacles as infeasible,
     # so a finite reference there would mean the reference and the controller disagree
-    summary["reference_in_obstacle"] = int(sum(r["reference_in_obstacle"][k] for r in ok))
+    if spec.family is None:
+        summary["reference_in_obstacle"] = int(sum(r["reference_in_obstacle"][k] for r in ok))
     if spec.states == "closed_loop":
         steps = np.array([r["step"][k] for r in ok])
         lengths = np.array([r["episode_length"][k] for r in ok])
@@ -198,15 +206,23 @@ def _gap_summary_of(spec: RunSpec, ok: list[dict[str, Any]], k: int, gaps: np.nd
 
 
 def build_certificates(spec: RunSpec, records: Sequence[dict[str, Any]], epsilon: float,
-                       timing: dict[str, Any]) -> dict[int, CalibrationCertificate]:
-    """One Theorem 3 certificate (rank 1: the largest gap) per ``N_p`` of the run."""
+                       timing: dict[str, Any], *, rank: int = 1
+                       ) -> dict[int, CalibrationCertificate]:
+    """One Theorem 3 certificate per ``N_p`` of the run: the ``rank``-th largest gap (default 1,
+    the paper's maximum), at confidence ``P[Bin(R, epsilon) >= rank]``.
+
+    When failures leave fewer than ``rank`` gaps the rank is capped at their number (such a
+    certificate records its failures and is refused by ``check_usable`` anyway).
+    """
+    check_positive_int("rank", rank)
     ok, failed = split_records(records)
     out = {}
     for k, n in enumerate(spec.n_samples):
         config = spec.controller_configuration(n)
         gaps = np.array([r["gap"][k] for r in ok])
+        used = min(rank, max(gaps.size, 1))
         if gaps.size:
-            rep = RepeatedGapCertificate.from_gaps(gaps, epsilon)
+            rep = RepeatedGapCertificate.from_gaps(gaps, epsilon, rank=used)
             bound, confidence, n_env = rep.bound, rep.confidence, rep.n_problems
         else:
             bound, confidence, n_env = 0.0, 0.0, 0
@@ -218,7 +234,7 @@ def build_certificates(spec: RunSpec, records: Sequence[dict[str, Any]], epsilon
             n_samples=int(n),
             config_hash=config_hash(config),
             config=config,
-            rank=1,
+            rank=used,
             states=spec.states,
             seed=spec.seed,
             package_version=__version__,
@@ -228,5 +244,6 @@ def build_certificates(spec: RunSpec, records: Sequence[dict[str, Any]], epsilon
             reference=reference_figures(records, k, spec),
             timing=dict(timing),
             gaps_digest=gaps_digest([r["gap"][k] if r.get("ok") else np.nan for r in records]),
+            **spec.certificate_family(),
         )
     return out

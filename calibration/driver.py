@@ -40,6 +40,7 @@ from nmpc_gap.calibration.executors import (
     worker_count,
 )
 from nmpc_gap.calibration.options import CalibrationOptions, split_options
+from nmpc_gap.calibration.ranks import choose_rank
 from nmpc_gap.calibration.run import CalibrationRun
 from nmpc_gap.calibration.spec import RunSpec, make_spec
 from nmpc_gap.certify._validation import check_positive_int, check_probability
@@ -192,9 +193,12 @@ def _crash_message(exc: BaseException, crashes: int, workers: int | Executor | N
 
 
 def run_calibration(
-    n_environments: int = 459,
+    n_environments: int | None = None,
     n_samples: int | Sequence[int] = 300,
     epsilon: float = 0.01,
+    *,
+    confidence: float | None = None,
+    rank: int | None = None,
     **options: Unpack[CalibrationOptions],
 ) -> CalibrationRun:
     """Calibrate one or several ``N_p`` on shared environments; return the whole run.
@@ -205,34 +209,50 @@ def run_calibration(
     (``.gaps()``) and :meth:`~nmpc_gap.calibration.run.CalibrationRun.save`.
     """
     eps = check_probability("epsilon", epsilon, high_open=True)
+    choice = choose_rank(n_environments, eps, confidence, rank)  # refused before any work
     spec_options, execution = split_options(dict(options), "run_calibration")
-    spec = make_spec(n_environments, n_samples, **spec_options)
+    spec = make_spec(choice.n_environments, n_samples, **spec_options)
     records, timing = execute(spec, **execution)
-    certs = build_certificates(spec, records, eps, timing)
+    certs = build_certificates(spec, records, eps, timing, rank=choice.rank)
     return CalibrationRun(spec=spec, records=tuple(records), certificates=certs, epsilon=eps,
                           timing=timing)
 
 
 def calibrate(
-    n_environments: int = 459,
+    n_environments: int | None = None,
     n_samples: int = 300,
     epsilon: float = 0.01,
+    *,
+    confidence: float | None = None,
+    rank: int | None = None,
     **options: Unpack[CalibrationOptions],
 ) -> CalibrationCertificate:
     """Certify the percentile MPC's per-step optimality gap over R environments (Theorem 3).
 
     Parameters
     ----------
-    n_environments : int
-        R (paper: 459, which gives confidence 0.99 at epsilon 0.01).
+    n_environments : int, optional
+        R. Default: 459 (the paper's: confidence 0.99 at epsilon 0.01, rank 1), or, with
+        ``confidence`` and ``rank``, the smallest R at which that rank reaches the confidence.
     n_samples : int
         N_p of the controller (several: :func:`run_calibration`).
     epsilon : float
         The certified gap holds with probability ``1 - epsilon``; in (0, 1).
+    confidence : float, optional
+        Required confidence, in (0, 1). The bound is then the ``k``-th largest gap for the
+        largest ``k`` with ``P[Bin(R, epsilon) >= k] >= confidence`` (tighter than the
+        maximum as R grows: k = 3, 18, 34, 78 at R = 1000, 3000, 5000, 10000 for 0.01 / 0.99).
+        Refused (:class:`~nmpc_gap.calibration.ranks.ConfidenceUnreachableError`) when even
+        rank 1 misses it. None (default): no requirement, rank 1 (the paper).
+    rank : int, optional
+        Use this order statistic (1 = the largest gap). With ``confidence``, R defaults to the
+        smallest that reaches it (a given R below that is refused). See
+        :func:`~nmpc_gap.calibration.ranks.choose_rank`.
     **options
         :class:`~nmpc_gap.calibration.options.CalibrationOptions`: what is computed (``seed``,
         ``states``, ``config``, ``scene_distribution``, ``reference``, ``dense_check``,
-        ``closed_loop``) and how (``workers`` = an int or any
+        ``closed_loop``, ``family`` = your problem family, see
+        :mod:`~nmpc_gap.calibration.family`) and how (``workers`` = an int or any
         :class:`concurrent.futures.Executor`, ``checkpoint``, ``resume``, ``progress``,
         ``batch_size``).
 
@@ -245,8 +265,11 @@ def calibrate(
     >>> from nmpc_gap.calibration import calibrate
     >>> cert = calibrate(12, 300, progress=False)          # doctest: +SKIP
     >>> cert.bound, cert.confidence                        # doctest: +SKIP
+    >>> tight = calibrate(5000, 300, confidence=0.99)      # doctest: +SKIP
+    >>> tight.rank, tight.confidence                       # 34, 0.9932  # doctest: +SKIP
     """
     if isinstance(n_samples, bool) or not isinstance(n_samples, (int, np.integer)):
         raise TypeError(f"calibrate takes one N_p (an integer), got n_samples={n_samples!r}; "
                         "use run_calibration for several N_p on shared environments")
-    return run_calibration(n_environments, n_samples, epsilon, **options).certificate
+    return run_calibration(n_environments, n_samples, epsilon, confidence=confidence,
+                           rank=rank, **options).certificate

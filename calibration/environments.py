@@ -32,6 +32,7 @@ import numpy as np
 
 from nmpc_gap.arena.scene import Scene
 from nmpc_gap.arena.waypoint import PercentileMPC, WaypointProblem
+from nmpc_gap.calibration.family_environments import family_record
 from nmpc_gap.calibration.reference import ReferenceResult, dense_check, reference_optimum
 from nmpc_gap.calibration.spec import (
     DENSE_STREAM,
@@ -190,11 +191,16 @@ def compute_environment(spec: RunSpec, index: int) -> dict[str, Any]:
     """Gaps of environment ``index`` for every ``N_p`` of ``spec`` (a JSON-able record).
 
     Never raises for a problem with the environment itself: the record then has
-    ``ok = False`` and the ``reason``.
+    ``ok = False`` and the ``reason``. For a family other than the arena the fields are those
+    of :func:`~nmpc_gap.calibration.family_environments.family_record`.
     """
     t0 = time.perf_counter()
     rec: dict[str, Any] = {"index": int(index), "ok": False, "reason": None}
     try:
+        if spec.family is not None:  # a family other than the arena (family_environments)
+            rec.update(family_record(spec, index), ok=True)
+            rec["seconds"] = time.perf_counter() - t0
+            return rec
         scene = spec.scene_distribution.sample(spec.generator(index, SCENE_STREAM))
         posed = _posed_states(spec, index, scene)
         problems, refs = _references(spec, index, scene, posed)

@@ -83,6 +83,13 @@ class SpecOptions(TypedDict, total=False):
     closed_loop: ClosedLoopSettings | None
     """Episode settings for ``states="closed_loop"`` (default ``ClosedLoopSettings()``)."""
 
+    family: Any
+    """The problem family (:mod:`~nmpc_gap.calibration.family`): an object with ``name`` and
+    ``sample(rng)`` (optional ``identity()``, ``configuration()``, ``reference(problem, rng)``);
+    default None, the built-in arena (also :class:`~nmpc_gap.calibration.family.ArenaFamily`).
+    With a family, ``reference`` is a
+    :class:`~nmpc_gap.calibration.family_reference.FamilyReferenceSettings`."""
+
 
 class CalibrationOptions(SpecOptions, ExecutionOptions, total=False):
     """Every keyword option of :func:`~nmpc_gap.calibration.calibrate` and

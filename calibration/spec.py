@@ -30,6 +30,8 @@ import numpy as np
 from nmpc_gap._version import __version__
 from nmpc_gap.arena.scene import SceneDistribution
 from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC
+from nmpc_gap.calibration.family import ArenaFamily, FamilySpec
+from nmpc_gap.calibration.family_reference import FamilyReferenceSettings
 from nmpc_gap.calibration.reference import ReferenceSettings
 from nmpc_gap.certify._validation import check_positive_int
 
@@ -135,10 +137,12 @@ class RunSpec:
     states: str
     mpc: MPCConfig
     scene_distribution: SceneDistribution
-    reference: ReferenceSettings
+    reference: ReferenceSettings | FamilyReferenceSettings
     dense: DenseCheckSettings
     closed_loop: ClosedLoopSettings
     kind: str = "calibration"
+    family: FamilySpec | None = None
+    """A family other than the arena (:mod:`~nmpc_gap.calibration.family`); None: the arena."""
 
     def __post_init__(self) -> None:
         if self.kind not in ("calibration", "validation"):
@@ -174,11 +178,31 @@ class RunSpec:
                              scene_distribution=self.scene_distribution, **kwargs)
 
     def controller_configuration(self, n_samples: int) -> dict[str, Any]:
-        """What the certificate for ``N_p`` records (``PercentileMPC.configuration()``)."""
+        """What the certificate for ``N_p`` records (``PercentileMPC.configuration()``, or the
+        family's :func:`~nmpc_gap.mpc.family.family_config`)."""
+        if self.family is not None:
+            return self.family.certificate_config(n_samples)
         return self.controller(n_samples).configuration()
+
+    def certificate_family(self) -> dict[str, Any]:
+        """The certificate's family fields: none for the arena (their defaults)."""
+        if self.family is None:
+            return {}
+        return {"family": self.family.name, "family_identity": self.family.identity_hash}
 
     def key(self) -> dict[str, Any]:
         """The run's configuration, as the checkpoint header records it."""
+        if self.family is not None:
+            return {
+                "kind": self.kind,
+                "n_environments": self.n_environments,
+                "n_samples": list(self.n_samples),
+                "seed": self.seed,
+                "family": self.family.key(),
+                "reference": self.reference.to_dict(),
+                "dense_check": asdict(self.dense),
+                "package_version": __version__,
+            }
         mpc = self.mpc.to_dict()
         mpc.pop("n_samples")
         return {
@@ -225,9 +249,22 @@ def make_spec(
     dense_check: float | DenseCheckSettings = 0.1,
     closed_loop: ClosedLoopSettings | None = None,
     kind: str = "calibration",
+    family: Any = None,
 ) -> RunSpec:
     """Validate the user-facing arguments (:class:`~nmpc_gap.calibration.options.SpecOptions`)
     into a :class:`RunSpec`."""
+    if isinstance(family, ArenaFamily):
+        if config is not None or scene_distribution is not None:
+            raise ValueError("give the arena's config and scene_distribution in the "
+                             "ArenaFamily or as keywords, not both")
+        config, scene_distribution = family.config, family.scene_distribution
+        reference = reference or family.reference_settings
+        family = None
+    if family is not None:
+        return _family_spec(n_environments, n_samples, seed=seed, states=states, config=config,
+                            scene_distribution=scene_distribution, reference=reference,
+                            dense_check=dense_check, closed_loop=closed_loop, kind=kind,
+                            family=family)
     if config is not None and not isinstance(config, MPCConfig):
         raise TypeError(f"config must be an MPCConfig, got {type(config).__name__}")
     if scene_distribution is not None and not isinstance(scene_distribution, SceneDistribution):
@@ -244,4 +281,35 @@ def make_spec(
         dense=DenseCheckSettings.coerce(dense_check),
         closed_loop=closed_loop or ClosedLoopSettings(),
         kind=kind,
+    )
+
+
+def _family_spec(n_environments: int, n_samples: int | Sequence[int], *, seed: int, states: str,
+                 config: Any, scene_distribution: Any, reference: Any,
+                 dense_check: float | DenseCheckSettings, closed_loop: Any, kind: str,
+                 family: Any) -> RunSpec:
+    """The :class:`RunSpec` of a family other than the arena (arena-only options refused)."""
+    for name, value in (("config", config), ("scene_distribution", scene_distribution),
+                        ("closed_loop", closed_loop)):
+        if value is not None:
+            raise ValueError(f"{name} applies to the arena only, not to family "
+                             f"{getattr(family, 'name', family)!r}")
+    if states != "start":
+        raise ValueError(f"states={states!r} applies to the arena only; a family's sample() "
+                         "draws the states")
+    if reference is not None and not isinstance(reference, FamilyReferenceSettings):
+        raise TypeError(f"reference for a family must be FamilyReferenceSettings, got "
+                        f"{type(reference).__name__}")
+    return RunSpec(
+        n_environments=check_positive_int("n_environments", n_environments),
+        n_samples=_n_samples_tuple(n_samples),
+        seed=seed,
+        states=states,
+        mpc=MPCConfig(),
+        scene_distribution=SceneDistribution(),
+        reference=reference or FamilyReferenceSettings(),
+        dense=DenseCheckSettings.coerce(dense_check),
+        closed_loop=ClosedLoopSettings(),
+        kind=kind,
+        family=FamilySpec.of(family),
     )

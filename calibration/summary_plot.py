@@ -89,16 +89,22 @@ def _reference_rows(run: Any) -> tuple[list[list[str]], list[str]]:
         return f"{100 * d['beaten_fraction_upper95']:.2g} %" if d["n_checked"] else "-"
 
     sources = sorted({k for ref in refs for k in ref.get("source_counts", {})})
-    rows = [
-        row("search beat best uniform sample", lambda r: f"{100 * r['improved_fraction']:.1f} %"),
-        row("improvement mean / max [m]",
-            lambda r: f"{r['improvement_mean']:.2g} / {r['improvement_max']:.2g}"),
+    solver = [
         row("IPOPT runs / not converged",
             lambda r: f"{r['ipopt']['solves']} / {r['ipopt']['failures']}"),
         row("  not converged, within 0.1 mm of J*",
             lambda r: str(r["ipopt"]["failures_ending_within_0.1mm_of_reference"])),
         row("IPOPT beat best sample",
             lambda r: f"{100 * r['ipopt']['beat_best_sample_fraction']:.1f} %"),
+    ] if all("ipopt" in ref for ref in refs) else [  # a family's default reference: scipy
+        row("polish runs / converged",
+            lambda r: f"{r['polish']['runs']} / {r['polish']['converged']}"),
+    ]
+    rows = [
+        row("search beat best uniform sample", lambda r: f"{100 * r['improved_fraction']:.1f} %"),
+        row("improvement mean / max [m]",
+            lambda r: f"{r['improvement_mean']:.2g} / {r['improvement_max']:.2g}"),
+        *solver,
         row("dense check beat J* by > 0.1 mm", dense),
         row("  its 95 % upper limit (target < 1 %)", dense_upper),
         row("percentile solution beat search",
@@ -232,6 +238,7 @@ def plot_calibration_summary(run: Any, *, fig: Any = None, max_rank: int = 20) -
     fig.suptitle(
         f"Calibration summary: R = {spec.n_environments} environments, epsilon = {run.epsilon:g}, "
         f"seed {spec.seed}, states '{spec.states}'"
-        + (f", reference of {settings.get('n_samples')} samples + IPOPT" if settings else ""),
+        + (f", reference of {settings.get('n_samples')} samples + "
+           f"{'scipy polish' if spec.family is not None else 'IPOPT'}" if settings else ""),
         fontsize="large")
     return fig

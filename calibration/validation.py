@@ -36,6 +36,7 @@ from nmpc_gap.arena.scene import SceneDistribution
 from nmpc_gap.arena.waypoint import MPCConfig
 from nmpc_gap.calibration.aggregate import gap_quantile, reference_figures, split_records
 from nmpc_gap.calibration.driver import execute
+from nmpc_gap.calibration.family_validation import family_validation_spec
 from nmpc_gap.calibration.files import savez_atomic, write_text_atomic
 from nmpc_gap.calibration.options import ExecutionOptions, split_options
 from nmpc_gap.calibration.reference import ReferenceSettings
@@ -174,11 +175,17 @@ def spec_from_certificates(
     *,
     seed: int | None = None,
     dense_check: float | DenseCheckSettings = 0.0,
+    family: Any = None,
 ) -> RunSpec:
-    """The validation :class:`RunSpec` of certificates that differ only in ``N_p``."""
+    """The validation :class:`RunSpec` of certificates that differ only in ``N_p`` (of
+    ``family``, which a family other than the arena's certificates need)."""
     first = certificates[0]
     for c in certificates:
         c.check_usable()
+    fam_spec = family_validation_spec(certificates, n_environments, family, seed=seed,
+                                      dense_check=dense_check)
+    if fam_spec is not None:
+        return fam_spec
     base = {k: v for k, v in first.config.items()}
     base_mpc = dict(base["mpc"])
     for c in certificates[1:]:
@@ -265,6 +272,7 @@ def validate_many(
     interval_level: float = 0.95,
     dense_check: float | DenseCheckSettings = 0.0,
     verify_key: KeySource | None = None,
+    family: Any = None,
     **options: Unpack[ExecutionOptions],
 ) -> dict[int, ValidationResult]:
     """Validate certificates that differ only in ``N_p`` on shared fresh environments.
@@ -280,7 +288,8 @@ def validate_many(
         raise ValueError("certificates must not be empty")
     level = check_probability("interval_level", interval_level, high_open=True)
     _, execution = split_options(dict(options), "validate_many", spec=False)
-    spec = spec_from_certificates(certs, n_environments, seed=seed, dense_check=dense_check)
+    spec = spec_from_certificates(certs, n_environments, seed=seed, dense_check=dense_check,
+                                  family=family)
     records, timing = execute(spec, desc="validate", **execution)
     return {cert.n_samples: _result(cert, k, spec, records, level, timing)
             for k, cert in enumerate(certs)}
@@ -294,6 +303,7 @@ def validate(
     interval_level: float = 0.95,
     dense_check: float | DenseCheckSettings = 0.0,
     verify_key: KeySource | None = None,
+    family: Any = None,
     **options: Unpack[ExecutionOptions],
 ) -> ValidationResult:
     """Validate a certificate on ``n_environments`` fresh environments (paper Fig. 4).
@@ -314,6 +324,10 @@ def validate(
         The certificate must be signed and its signature verify (:mod:`nmpc_gap.mpc.signing`).
         Every certificate is checked (:mod:`nmpc_gap.mpc.certificate`) before anything is
         computed.
+    family : family object, optional
+        The problem family of the certificate (:mod:`~nmpc_gap.calibration.family`); needed,
+        and checked against the certificate (name, identity, configuration), for a family
+        other than the arena.
     **options
         :class:`~nmpc_gap.calibration.options.ExecutionOptions` (``workers``, ``checkpoint``,
         ``resume``, ``progress``, ``batch_size``), as for :func:`~nmpc_gap.calibration.calibrate`.
@@ -324,7 +338,7 @@ def validate(
     split_options(dict(options), "validate", spec=False)
     results = validate_many([certificate], n_environments, seed=seed,
                             interval_level=interval_level, dense_check=dense_check,
-                            verify_key=verify_key, **options)
+                            verify_key=verify_key, family=family, **options)
     return next(iter(results.values()))
 
 

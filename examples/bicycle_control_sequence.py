@@ -15,23 +15,11 @@ import time
 import numpy as np
 
 from nmpc_gap import SamplingMPC, control_sequence_space, control_sequences
+from nmpc_gap.families.bicycle import DT, U_HIGH, U_LOW, bicycle  # the model, shared
 
-DT, WHEELBASE, HORIZON = 0.1, 0.3, 8  # s, m, steps
-U_LOW, U_HIGH = np.array([-1.0, -0.5]), np.array([1.0, 0.5])  # acceleration m/s^2, steering rad
+HORIZON = 8  # steps
 ROAD = 1.0  # half-width of the road, m
 AHEAD = DT * np.arange(1, HORIZON + 1)[:, None]  # (H, 1): time of each predicted step
-
-
-def bicycle(X, U):
-    """State ``(x, y, heading, speed)``, control ``(acceleration, steering angle)``."""
-    px, py, th, v = X.T
-    a, delta = U.T
-    return np.column_stack([
-        px + DT * v * np.cos(th),
-        py + DT * v * np.sin(th),
-        th + DT * v / WHEELBASE * np.tan(delta),
-        np.clip(v + DT * a, -0.5, 1.5),
-    ])
 
 
 def cost(traj, Z, params):

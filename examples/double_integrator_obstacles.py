@@ -14,34 +14,19 @@ import time
 
 import numpy as np
 
-from nmpc_gap import Box, SamplingMPC
+from nmpc_gap import SamplingMPC
+from nmpc_gap.families.double_integrator import (  # the model, shared
+    MARGIN,  # noqa: F401 - the clearance kept from each circle (tests read it here)
+    around,
+    clearance,
+    double_integrator,
+    pd_to_waypoint,
+)
 
-DT, HORIZON, A_MAX = 0.1, 10, 1.0  # s, steps, m/s^2 per axis
+HORIZON = 10  # steps
 GOAL = np.array([4.0, 0.0])
 OBSTACLES = {"centres": np.array([[1.5, 0.1], [2.6, -0.5], [3.0, 0.7]]),
              "radii": np.array([0.45, 0.35, 0.35])}
-MARGIN = 0.05  # clearance kept from each circle, m
-
-
-def double_integrator(X, U):
-    """State ``(x, y, vx, vy)``, control ``(ax, ay)``."""
-    return np.concatenate([X[:, :2] + DT * X[:, 2:] + 0.5 * DT**2 * U, X[:, 2:] + DT * U], axis=1)
-
-
-def pd_to_waypoint(X, Z, j):
-    """Acceleration toward the waypoint ``Z`` (n, 2) with damping, clipped to the input box."""
-    return np.clip(2.0 * (Z - X[:, :2]) - 2.0 * X[:, 2:], -A_MAX, A_MAX)
-
-
-def around(x):
-    """Waypoints within 1 m of the robot in each axis."""
-    return Box(x[:2] - 1.0, x[:2] + 1.0)
-
-
-def clearance(traj, Z, params):
-    """``(n, H)``: distance of each predicted position to the nearest circle, minus the margin."""
-    d = np.linalg.norm(traj[:, 1:, None, :2] - params["centres"], axis=3) - params["radii"]
-    return d.min(axis=2) - MARGIN
 
 
 def cost(traj, Z):

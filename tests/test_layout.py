@@ -26,7 +26,7 @@ ROOTS = {"nmpc_gap": REPO / "nmpc_gap", "nmpc_gap.envs": REPO / "envs",
 LAYERS = {
     "nmpc_gap.certify": 0, "nmpc_gap._version": 0, "nmpc_gap.reporting": 0,
     "nmpc_gap.mpc": 1,
-    "nmpc_gap.arena": 2,
+    "nmpc_gap.arena": 2, "nmpc_gap.families": 2,
     "nmpc_gap.envs": 3,
     "nmpc_gap.calibration": 4,
     "nmpc_gap.experiments": 5, "nmpc_gap.bench": 5, "nmpc_gap.commands": 5,

@@ -1,5 +1,11 @@
 """``nmpc-gap calibrate``: certify the MPC's per-step optimality gap (Theorem 3, Sec. IV-C).
 
+Without ``--confidence`` the bound is the largest of R = 459 gaps (the paper). ``--confidence C``
+certifies the k-th largest gap, k the largest rank with ``P[Bin(R, epsilon) >= k] >= C`` (k = 34
+at R = 5000 for 0.01 / 0.99: a bound near the 99 % point of the gaps instead of their maximum);
+``--rank K --confidence C`` takes the smallest R at which rank K reaches C (printed). An
+unreachable request is refused before anything runs.
+
 Writes, into ``--out`` (default ``./nmpc-gap-calibration/``; not ``calibration/``, which is the
 package's source directory in a checkout):
 
@@ -29,6 +35,12 @@ import time
 from collections.abc import Iterator
 from concurrent.futures import Executor
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+from nmpc_gap.commands.family_arg import add_family_arg, family_from_args, reference_from_args
+
+if TYPE_CHECKING:  # pragma: no cover - typing only
+    from nmpc_gap.calibration.ranks import RankChoice
 
 DEFAULT_OUT = Path("nmpc-gap-calibration")
 
@@ -83,14 +95,34 @@ def execution_workers(args: argparse.Namespace) -> Iterator[int | Executor]:
         yield executor
 
 
-def check_arguments(args: argparse.Namespace) -> None:
-    """Refuse bad ``calibrate`` arguments, naming the flag, before any file is touched."""
+def choose_rank_args(args: argparse.Namespace) -> RankChoice:
+    """``(R, k)`` for ``--environments`` / ``--confidence`` / ``--rank``, errors naming them."""
+    from nmpc_gap.calibration.ranks import choose_rank
+    from nmpc_gap.certify._validation import check_positive_int, check_probability
+
+    if args.environments is not None:
+        check_positive_int("--environments", args.environments)
+    if args.confidence is not None:
+        check_probability("--confidence", args.confidence, high_open=True)
+    if args.rank is not None:
+        check_positive_int("--rank", args.rank)
+    try:
+        return choose_rank(args.environments, args.epsilon, args.confidence, args.rank)
+    except ValueError as exc:
+        text = str(exc).replace("n_environments", "--environments")
+        raise type(exc)(f"--confidence/--rank/--environments: {text}") from None
+
+
+def check_arguments(args: argparse.Namespace) -> RankChoice:
+    """Refuse bad ``calibrate`` arguments, naming the flag, before any file is touched; return
+    the resolved ``(R, rank)``."""
     from nmpc_gap.arena.waypoint import MPCConfig
     from nmpc_gap.certify._validation import check_positive_int, check_probability
     from nmpc_gap.commands.checks import check_samples_fit, input_file, output_dir
 
     output_dir("--out", args.out)
     check_probability("--epsilon", args.epsilon, high_open=True)
+    choice = choose_rank_args(args)
     horizon = MPCConfig().horizon
     for n in args.samples:
         check_samples_fit("--samples", check_positive_int("--samples", n), horizon)
@@ -99,6 +131,7 @@ def check_arguments(args: argparse.Namespace) -> None:
     if getattr(args, "sign_key", None) is not None:
         input_file("--sign-key", args.sign_key)
     check_execution_args(args)
+    return choice
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -108,10 +141,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Sample R environments, solve each MPC problem with the percentile "
         "controller (N_p samples) and against a CasADi-refined reference optimum, and certify "
         "the largest gap: a fresh step's gap is below it with probability 1-epsilon at "
-        "confidence 1-(1-epsilon)^R. Writes certificate_np{N_p}.json, gaps.npz and a plot.",
+        "confidence 1-(1-epsilon)^R. With --confidence C the k-th largest gap for the largest "
+        "k with P[Bin(R, epsilon) >= k] >= C (near the 1-epsilon quantile for large R). "
+        "Writes certificate_np{N_p}.json, gaps.npz and a plot.",
     )
-    p.add_argument("--environments", type=int, default=459, metavar="R",
-                   help="number of environments R (default 459: confidence 0.99 at 0.01)")
+    p.add_argument("--environments", type=int, default=None, metavar="R",
+                   help="number of environments R (default 459: confidence 0.99 at 0.01 with "
+                   "rank 1; with --confidence and --rank: the smallest R that reaches it)")
+    p.add_argument("--confidence", type=float, default=None, metavar="C",
+                   help="required confidence: certify the k-th largest gap for the largest k "
+                   "with P[Bin(R, epsilon) >= k] >= C (tighter as R grows; default: rank 1, "
+                   "the paper)")
+    p.add_argument("--rank", type=int, default=None, metavar="K",
+                   help="certify the K-th largest gap (1 = the maximum); with --confidence, R "
+                   "defaults to the smallest that reaches it")
     p.add_argument("--samples", type=int, nargs="+", default=[300], metavar="N_p",
                    help="N_p of the controller; several values share environments (default 300)")
     p.add_argument("--epsilon", type=float, default=0.01, help="probability level (0.01)")
@@ -130,14 +173,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sign-key", type=Path, default=None, metavar="FILE",
                    help="sign each certificate: an Ed25519 PEM private key (openssl genpkey "
                    "-algorithm ed25519) or an HMAC-SHA256 key file (raw bytes or hex)")
+    add_family_arg(p)
     add_execution_args(p)
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    check_arguments(args)
+    choice = check_arguments(args)
+    family = family_from_args(args)
     from nmpc_gap.calibration.driver import run_calibration
-    from nmpc_gap.calibration.reference import ReferenceSettings
     from nmpc_gap.mpc.signing import load_signing_key, sign_digest
 
     sign_key = None
@@ -150,21 +194,23 @@ def run(args: argparse.Namespace) -> int:
     if args.resume and not checkpoint.exists():
         print(f"nmpc-gap calibrate: no checkpoint at {checkpoint}; starting afresh",
               file=sys.stderr)
+    print(f"nmpc-gap calibrate: {choice.describe()}")
     t0 = time.perf_counter()
     try:
         with execution_workers(args) as workers:
             res = run_calibration(
-                args.environments,
+                choice.n_environments,
                 args.samples,
                 args.epsilon,
+                rank=choice.rank,
                 seed=args.seed,
                 states=args.states,
                 workers=workers,
                 checkpoint=checkpoint,
                 resume=args.resume,
                 progress=not args.no_progress,
-                reference=ReferenceSettings(n_samples=args.reference_samples,
-                                            top_k=args.top_k),
+                reference=reference_from_args(args, family),
+                family=family,
                 dense_check=args.dense_check,
                 batch_size=args.batch_size,
             )

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from nmpc_gap.commands.calibrate import add_execution_args, execution_workers
+from nmpc_gap.commands.family_arg import add_family_arg, family_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -48,6 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--verify-key", type=Path, default=None, metavar="FILE",
                    help="key that must verify each certificate's signature: an Ed25519 PEM "
                    "public key or the HMAC key file (an unsigned certificate is refused)")
+    add_family_arg(p)
     add_execution_args(p)
     p.set_defaults(func=run)
 
@@ -58,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
 
     for cert in args.certificates:  # refused naming the argument, before any file is touched
         input_file("CERT", cert)
+    family = family_from_args(args)
     out = output_dir("--out", args.out if args.out is not None else args.certificates[0].parent)
     t0 = time.perf_counter()
     with execution_workers(args) as workers:
@@ -72,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
             dense_check=args.dense_check,
             batch_size=args.batch_size,
             verify_key=args.verify_key,
+            family=family,
         )
     wall = time.perf_counter() - t0
     ok = True

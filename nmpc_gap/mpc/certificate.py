@@ -23,6 +23,9 @@ each refusal a :class:`CertificateError` naming the field and the values:
 4. the content digest (:attr:`CalibrationCertificate.digest`: SHA-256 over the canonical JSON of
    every field but ``timing`` and ``signature``) equals the recorded ``digest``;
 5. with a verify key, the signature (:mod:`nmpc_gap.mpc.signing`) over that digest.
+
+A certificate of a problem family other than the arena (:mod:`nmpc_gap.mpc.family`) also
+records ``family`` and ``family_identity``; step 2 checks them against ``config["family"]``.
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ import numpy as np
 
 from nmpc_gap.certify import sample_size
 from nmpc_gap.certify.records import (
+    NOT_SERIALISED,
     CertificateError,
     SerializableCertificate,
     json_source_path,
@@ -59,6 +63,8 @@ __all__ = [
     "CONFIDENCE_RTOL",
     "KeySource",
     "GAPS_FILE",
+    "ARENA_FAMILY",
+    "EMPTY_IDENTITY",
 ]
 
 CONFIDENCE_RTOL = 1e-9
@@ -66,6 +72,35 @@ CONFIDENCE_RTOL = 1e-9
 GAPS_FILE = "gaps.npz"
 """The per-environment gaps a calibration writes beside its certificates."""
 _NEW_IN_SCHEMA_2 = {"gaps_digest": "", "signature": None}
+ARENA_FAMILY = "arena"
+"""The family name of the built-in arena's certificates."""
+EMPTY_IDENTITY = hashlib.sha256(b"{}").hexdigest()
+"""Identity hash of a family without ``identity()`` (the SHA-256 of ``{}``), the arena's."""
+_FAMILY_DEFAULTS = {"family": ARENA_FAMILY, "family_identity": EMPTY_IDENTITY}
+"""Family fields at these values are neither written nor digested, so an arena certificate is
+byte for byte the one made before families existed; absent on load means these."""
+
+
+def _with_family_defaults(data: Any) -> Any:
+    return {**_FAMILY_DEFAULTS, **data} if isinstance(data, dict) else data
+
+
+def _check_family_fields(data: dict[str, Any]) -> None:
+    """The family fields: a name, a SHA-256 identity hash, and ``config.family`` agreeing."""
+    name, ident = data["family"], data["family_identity"]
+    if not isinstance(name, str) or not isinstance(ident, str):
+        raise CertificateError(f"{_NAME}: fields 'family' and 'family_identity' must be str, "
+                               f"got {name!r:.60} / {ident!r:.80}")
+    if not name or not _HEX64.fullmatch(ident):
+        raise CertificateError(f"{_NAME}: family must be a non-empty name and family_identity a "
+                               f"SHA-256 hex string, got {name!r} / {ident!r:.80}")
+    if name == ARENA_FAMILY and ident == EMPTY_IDENTITY:
+        return
+    fam = data["config"].get("family")
+    if not isinstance(fam, dict) or fam.get("name") != name or \
+            fam.get("identity_hash") != ident:
+        raise CertificateError(f"{_NAME}: family {name!r} / family_identity {ident[:16]}... do "
+                               f"not match config.family {fam!r:.120}")
 _HEX64 = re.compile(r"[0-9a-f]{64}")
 _NAME = "CalibrationCertificate"
 
@@ -251,6 +286,12 @@ class CalibrationCertificate(SerializableCertificate):
         :func:`gaps_digest` of this N_p's row of ``gaps.npz`` ("" when made without gaps).
     signature : dict or None
         ``{"scheme", "key_id", "value"}`` over :attr:`digest` (:meth:`signed`), or None.
+    family : str
+        The problem family's name (:mod:`nmpc_gap.mpc.family`; ``"arena"``: the built-in one).
+    family_identity : str
+        SHA-256 of the canonical JSON of the family's ``identity()`` (of ``{}`` without one).
+        Both family fields are written and digested only when not the arena's, so arena
+        certificates are unchanged; a family's ``config`` repeats them under ``"family"``.
 
     The JSON form also carries ``digest`` (:attr:`digest`), checked on load.
     """
@@ -273,13 +314,20 @@ class CalibrationCertificate(SerializableCertificate):
     timing: dict[str, Any] = field(default_factory=dict)
     gaps_digest: str = ""
     signature: dict[str, Any] | None = None
+    family: str = field(default=ARENA_FAMILY, metadata=NOT_SERIALISED)
+    family_identity: str = field(default=EMPTY_IDENTITY, metadata=NOT_SERIALISED)
 
     KIND: ClassVar[str] = "nmpc_gap.CalibrationCertificate"
     SCHEMA_VERSION: ClassVar[int] = 2
 
     # ------------------------------------------------------------------ digest and JSON
+    def _with_family(self, d: dict[str, Any]) -> dict[str, Any]:
+        """``d`` with the family fields, unless they are the arena's (:data:`_FAMILY_DEFAULTS`)."""
+        fam = {"family": self.family, "family_identity": self.family_identity}
+        return d if fam == _FAMILY_DEFAULTS else {**d, **fam}
+
     def _digested(self) -> dict[str, Any]:
-        d = super().to_dict()
+        d = self._with_family(super().to_dict())
         d.pop("timing")
         d.pop("signature")
         return d
@@ -292,8 +340,9 @@ class CalibrationCertificate(SerializableCertificate):
         return hashlib.sha256(text.encode()).hexdigest()
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain-JSON dict with ``kind``, ``schema_version`` and ``digest``."""
-        d = super().to_dict()
+        """Plain-JSON dict with ``kind``, ``schema_version`` and ``digest`` (the family fields
+        only for a family other than the arena)."""
+        d = self._with_family(super().to_dict())
         d["digest"] = self.digest
         return d
 
@@ -309,28 +358,33 @@ class CalibrationCertificate(SerializableCertificate):
         """Steps 1 and 2 of the module docstring (schema, recomputable fields)."""
         if isinstance(data, dict) and data.get("kind") == cls.KIND and \
                 data.get("schema_version") == 1:
-            probe = {**_NEW_IN_SCHEMA_2, **data, "schema_version": cls.SCHEMA_VERSION}
+            probe = {**_NEW_IN_SCHEMA_2, **_FAMILY_DEFAULTS, **data,
+                     "schema_version": cls.SCHEMA_VERSION}
             super().validate_dict(probe)
             _check_numbers(data)
             raise CertificateError(
                 f"{_NAME}: written by nmpc-gap 0.1 (schema_version 1), which records no content "
                 "digest, so an edit of its bound cannot be detected; it is not loaded. "
                 f"Recalibrate: {_recalibrate_command(data)}")
+        data = _with_family_defaults(data)
         super().validate_dict(data)
         digest = data.get("digest")
         if not isinstance(digest, str) or not _HEX64.fullmatch(digest):
             raise CertificateError(f"{_NAME}: field 'digest' must be a SHA-256 hex string, got "
                                    f"{digest!r:.80}")
         _check_numbers(data)
+        _check_family_fields(data)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], *, verify_key: KeySource | None = None,
                   gaps: str | os.PathLike[str] | None = None) -> CalibrationCertificate:
         """Load and check (module docstring); ``gaps``: a ``gaps.npz`` to check against."""
+        data = _with_family_defaults(data)
         cls.validate_dict(data)
         if gaps is not None:
             _check_gaps(data, Path(gaps))
-        cert = super().from_dict(data)
+        cert = dataclasses.replace(super().from_dict(data), family=data["family"],
+                                   family_identity=data["family_identity"])
         if cert.digest != data["digest"]:
             raise CertificateError(
                 f"{_NAME}: digest mismatch: the recorded digest {data['digest'][:16]}... is not "
@@ -379,6 +433,8 @@ class CalibrationCertificate(SerializableCertificate):
             raise CertificateMismatchError(
                 "certificate was made for another configuration; differing fields: "
                 + ("; ".join(diffs) if diffs else "(hash differs)")
+                + ". Its bound does not hold for this one (e.g. another dt): recalibrate "
+                "(nmpc-gap calibrate) with this configuration"
             )
 
     # ------------------------------------------------------------------ signatures

@@ -36,6 +36,7 @@ from nmpc_gap.certify._validation import as_generator, check_positive_float, che
 from nmpc_gap.certify.percentile import PercentileResult, percentile_minimize
 from nmpc_gap.mpc.callables import UserFunction, check_output
 from nmpc_gap.mpc.certificate import CalibrationCertificate, KeySource, config_hash
+from nmpc_gap.mpc.family import check_attachable
 from nmpc_gap.mpc.problem import StepModel, StepProblem
 from nmpc_gap.mpc.solution import MPCSolution
 
@@ -195,13 +196,16 @@ class SamplingMPC:
         return config_hash(self.configuration())
 
     def attach(self, certificate: CalibrationCertificate | str | os.PathLike[str], *,
-               verify_key: KeySource | None = None) -> None:
+               verify_key: KeySource | None = None, family: Any = None) -> None:
         """Attach a calibration certificate (object or JSON path); refuse a mismatched one.
 
         Checked as :meth:`nmpc_gap.PercentileMPC.attach` checks it (recomputed fields, digest,
         ``gaps.npz`` beside a file, the signature with ``verify_key``), then its ``config``
         against :meth:`configuration`: a certificate for another ``n_samples``, ``horizon``,
         ``infeasible_cost``, ``identity`` or package version is refused, naming the fields.
+        A certificate calibrated for a problem family (``calibrate(..., family=...)``, see
+        :mod:`nmpc_gap.mpc.family`) needs ``family``: one made for another family name,
+        identity, ``n_samples``, ``horizon`` or ``infeasible_cost`` is refused, naming it.
         """
         cert = certificate
         if not isinstance(cert, CalibrationCertificate):
@@ -211,7 +215,9 @@ class SamplingMPC:
             if verify_key is not None:
                 cert.verify(verify_key)
         cert.check_usable()
-        cert.check_matches(self.configuration())
+        check_attachable(cert, family, n_samples=self.n_samples, horizon=self.horizon,
+                         infeasible_cost=self.infeasible_cost,
+                         configuration=None if family is not None else self.configuration())
         self.certificate = cert
 
     # ------------------------------------------------------------------ solving
