@@ -20,10 +20,14 @@ from typing import Any
 import numpy as np
 
 from nmpc_gap._version import __version__
-from nmpc_gap.calibration.family_environments import family_reference_figures
+from nmpc_gap.calibration.family_environments import (
+    beat_search_figures,
+    dense_figures,
+    family_reference_figures,
+    improvement_figures,
+)
 from nmpc_gap.calibration.spec import RunSpec
 from nmpc_gap.certify._validation import check_positive_int
-from nmpc_gap.certify.binomial import clopper_pearson_upper
 from nmpc_gap.certify.repeated import RepeatedGapCertificate
 from nmpc_gap.mpc.certificate import CalibrationCertificate, config_hash, gaps_digest
 
@@ -122,25 +126,6 @@ def _ipopt_figures(ok: list[dict[str, Any]], k: int) -> dict[str, Any]:
     }
 
 
-def _dense_figures(ok: list[dict[str, Any]], k: int, spec: RunSpec) -> dict[str, Any]:
-    dense = [(r["index"], r["dense"][k]) for r in ok if r.get("dense")]
-    beaten = [(i, d["beaten_by"]) for i, d in dense if d["beaten_by"] > DENSE_THRESHOLD]
-    n_checked = len(dense)
-    return {
-        "n_checked": n_checked,
-        "fraction": spec.dense.fraction,
-        "n_points": spec.dense.n_points,
-        "threshold": DENSE_THRESHOLD,
-        "beaten_count": len(beaten),
-        "beaten_fraction": len(beaten) / n_checked if n_checked else None,
-        "beaten_fraction_upper95": clopper_pearson_upper(len(beaten), n_checked, 0.95)
-        if n_checked else None,
-        "max_beaten_by": max((d["beaten_by"] for _, d in dense), default=0.0),
-        "beaten_indices": [int(i) for i, _ in beaten],
-        "target_fraction": DENSE_TARGET,
-    }
-
-
 def reference_figures(records: Sequence[dict[str, Any]], k: int,
                       spec: RunSpec) -> dict[str, Any]:
     """Reference-quality figures for the ``k``-th ``N_p`` of a run (into ``certificate.reference``).
@@ -159,31 +144,15 @@ def reference_figures(records: Sequence[dict[str, Any]], k: int,
         return family_reference_figures(records, k, spec, threshold=DENSE_THRESHOLD,
                                         target=DENSE_TARGET)
     ok, _ = split_records(records)
-    sv = np.array([r["search_value"][k] for r in ok])
-    bs = np.array([r["best_sample"][k] for r in ok])
-    imp = bs - sv if ok else np.empty(0)
-    pct = np.array([r["percentile_cost"][k] for r in ok])
-    beat = pct < sv
-    sources: dict[str, int] = {}
-    for r in ok:
-        sources[r["source"][k]] = sources.get(r["source"][k], 0) + 1
     return {
         "settings": spec.reference.to_dict(),
         "closed_loop": asdict(spec.closed_loop) if spec.states == "closed_loop" else None,
         "method": REFERENCE_METHOD,
         "n_environments": len(ok),
-        "improved_fraction": float(np.mean(imp > 1e-12)) if ok else 0.0,
-        "improved_by_more_than_0.1mm_fraction": float(np.mean(imp > DENSE_THRESHOLD))
-        if ok else 0.0,
-        "improvement_mean": float(imp.mean()) if ok else 0.0,
-        "improvement_max": float(imp.max()) if ok else 0.0,
-        "source_counts": dict(sorted(sources.items())),
+        **improvement_figures(ok, k, DENSE_THRESHOLD, "improved_by_more_than_0.1mm_fraction"),
         "ipopt": _ipopt_figures(ok, k),
-        "percentile_beat_search": {
-            "count": int(beat.sum()),
-            "max_amount": float(np.max(sv[beat] - pct[beat])) if beat.any() else 0.0,
-        },
-        "dense_check": _dense_figures(ok, k, spec),
+        "percentile_beat_search": beat_search_figures(ok, k),
+        "dense_check": dense_figures(ok, k, spec, DENSE_THRESHOLD, DENSE_TARGET),
     }
 
 

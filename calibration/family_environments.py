@@ -42,7 +42,8 @@ from nmpc_gap.calibration.spec import (
 from nmpc_gap.certify.binomial import clopper_pearson_upper
 from nmpc_gap.certify.percentile import percentile_minimize
 
-__all__ = ["family_record", "family_reference_figures"]
+__all__ = ["beat_search_figures", "dense_figures", "family_record", "family_reference_figures",
+           "improvement_figures"]
 
 
 def _list(x: Any) -> list[float] | None:
@@ -92,8 +93,9 @@ def family_record(spec: RunSpec, index: int) -> dict[str, Any]:
     return out
 
 
-def _dense_figures(ok: list[dict[str, Any]], k: int, spec: RunSpec, threshold: float,
-                   target: float) -> dict[str, Any]:
+def dense_figures(ok: list[dict[str, Any]], k: int, spec: RunSpec, threshold: float,
+                  target: float) -> dict[str, Any]:
+    """The dense-check figures of the ``k``-th ``N_p`` over the successful records ``ok``."""
     dense = [(r["index"], r["dense"][k]) for r in ok if r.get("dense")]
     beaten = [(i, d["beaten_by"]) for i, d in dense if d["beaten_by"] > threshold]
     n = len(dense)
@@ -111,6 +113,37 @@ def _dense_figures(ok: list[dict[str, Any]], k: int, spec: RunSpec, threshold: f
     }
 
 
+def improvement_figures(ok: list[dict[str, Any]], k: int, threshold: float,
+                        above_key: str) -> dict[str, Any]:
+    """How often and by how much the reference search beat the best uniform sample of the
+    ``k``-th ``N_p`` (by more than ``threshold`` under ``above_key``), and the references'
+    sources."""
+    sv = np.array([r["search_value"][k] for r in ok])
+    bs = np.array([r["best_sample"][k] for r in ok])
+    imp = bs - sv
+    sources: dict[str, int] = {}
+    for r in ok:
+        sources[r["source"][k]] = sources.get(r["source"][k], 0) + 1
+    return {
+        "improved_fraction": float(np.mean(imp > 1e-12)) if ok else 0.0,
+        above_key: float(np.mean(imp > threshold)) if ok else 0.0,
+        "improvement_mean": float(imp.mean()) if ok else 0.0,
+        "improvement_max": float(imp.max()) if ok else 0.0,
+        "source_counts": dict(sorted(sources.items())),
+    }
+
+
+def beat_search_figures(ok: list[dict[str, Any]], k: int) -> dict[str, Any]:
+    """How often, and by how much at most, the percentile solution beat the search."""
+    sv = np.array([r["search_value"][k] for r in ok])
+    pct = np.array([r["percentile_cost"][k] for r in ok])
+    beat = pct < sv
+    return {
+        "count": int(beat.sum()),
+        "max_amount": float(np.max(sv[beat] - pct[beat])) if beat.any() else 0.0,
+    }
+
+
 def family_reference_figures(records: Sequence[dict[str, Any]], k: int, spec: RunSpec, *,
                              threshold: float, target: float) -> dict[str, Any]:
     """Reference-quality figures of the ``k``-th ``N_p`` (the arena's keys where they apply):
@@ -121,14 +154,6 @@ def family_reference_figures(records: Sequence[dict[str, Any]], k: int, spec: Ru
     fam = spec.family
     assert fam is not None
     ok = [r for r in records if r.get("ok")]
-    sv = np.array([r["search_value"][k] for r in ok])
-    bs = np.array([r["best_sample"][k] for r in ok])
-    pct = np.array([r["percentile_cost"][k] for r in ok])
-    imp = bs - sv
-    beat = pct < sv
-    sources: dict[str, int] = {}
-    for r in ok:
-        sources[r["source"][k]] = sources.get(r["source"][k], 0) + 1
     success = [s for r in ok for s in r["polish_success"][k]]
     iters = [i for r in ok for i in r["polish_iterations"][k]]
     return {
@@ -136,21 +161,13 @@ def family_reference_figures(records: Sequence[dict[str, Any]], k: int, spec: Ru
         "closed_loop": None,
         "method": "family.reference(problem, rng)" if fam.has_reference else DEFAULT_METHOD,
         "n_environments": len(ok),
-        "improved_fraction": float(np.mean(imp > 1e-12)) if ok else 0.0,
-        "improved_by_more_than_threshold_fraction": float(np.mean(imp > threshold))
-        if ok else 0.0,
-        "improvement_mean": float(imp.mean()) if ok else 0.0,
-        "improvement_max": float(imp.max()) if ok else 0.0,
-        "source_counts": dict(sorted(sources.items())),
+        **improvement_figures(ok, k, threshold, "improved_by_more_than_threshold_fraction"),
         "polish": {
             "runs": len(success),
             "converged": int(sum(success)),
             "iterations_mean": float(np.mean(iters)) if iters else 0.0,
             "iterations_max": int(max(iters)) if iters else 0,
         },
-        "percentile_beat_search": {
-            "count": int(beat.sum()),
-            "max_amount": float(np.max(sv[beat] - pct[beat])) if beat.any() else 0.0,
-        },
-        "dense_check": _dense_figures(ok, k, spec, threshold, target),
+        "percentile_beat_search": beat_search_figures(ok, k),
+        "dense_check": dense_figures(ok, k, spec, threshold, target),
     }

@@ -56,8 +56,7 @@ def family_validation_spec(
     except (KeyError, TypeError, ValueError) as exc:
         raise CertificateError(f"certificate has no usable family reference settings ({exc}); "
                                "it was not produced by nmpc_gap.calibration.calibrate") from None
-    dense = DenseCheckSettings.coerce(
-        dense_check, n_points=int(first.reference.get("dense_check", {}).get("n_points", 200_000)))
+    dense = DenseCheckSettings.for_certificate(dense_check, first.reference)
     spec = RunSpec(
         n_environments=check_positive_int("n_environments", n_environments),
         n_samples=tuple(int(c.n_samples) for c in certificates),

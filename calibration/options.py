@@ -23,8 +23,10 @@ if TYPE_CHECKING:  # pragma: no cover - typing only
     from nmpc_gap.arena.waypoint import MPCConfig
     from nmpc_gap.calibration.reference import ReferenceSettings
     from nmpc_gap.calibration.spec import ClosedLoopSettings, DenseCheckSettings
+    from nmpc_gap.mpc.certificate import KeySource
 
-__all__ = ["ExecutionOptions", "SpecOptions", "CalibrationOptions", "split_options"]
+__all__ = ["ExecutionOptions", "SpecOptions", "CalibrationOptions", "ValidationOptions",
+           "VALIDATION_DEFAULTS", "split_options"]
 
 
 class ExecutionOptions(TypedDict, total=False):
@@ -101,6 +103,32 @@ _REMOVED = {
     "scheduler": "pass workers=DaskExecutor(address) (nmpc_gap.calibration.executors)",
 }
 
+
+
+class ValidationOptions(ExecutionOptions, total=False):
+    """The keyword options of :func:`~nmpc_gap.calibration.validate` and
+    :func:`~nmpc_gap.calibration.validate_many`, besides the execution options."""
+
+    seed: int | None
+    """Root seed (default: the certificate's); environments are disjoint from calibration's."""
+
+    interval_level: float
+    """Level of the Clopper-Pearson interval of ``P[gap <= bound]`` (default 0.95)."""
+
+    dense_check: float | DenseCheckSettings
+    """Share of validation environments whose reference gets the dense check (default 0)."""
+
+    verify_key: KeySource | None
+    """The certificate must be signed and its signature verify (:mod:`nmpc_gap.mpc.signing`)."""
+
+    family: Any
+    """The certificate's problem family (needed, and checked, for a family other than the
+    arena)."""
+
+
+VALIDATION_DEFAULTS: dict[str, Any] = {"seed": None, "interval_level": 0.95, "dense_check": 0.0,
+                                       "verify_key": None, "family": None}
+"""The defaults of :class:`ValidationOptions` beyond the execution options."""
 
 def split_options(options: dict[str, Any], caller: str, *, spec: bool = True
                   ) -> tuple[dict[str, Any], dict[str, Any]]:

@@ -21,7 +21,7 @@ environment.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
@@ -119,6 +119,13 @@ class DenseCheckSettings:
                n_points: int = 200_000) -> DenseCheckSettings:
         """``value`` itself, or the settings checking the share ``value`` with ``n_points``."""
         return value if isinstance(value, cls) else cls(fraction=value, n_points=n_points)
+
+    @classmethod
+    def for_certificate(cls, value: float | DenseCheckSettings,
+                        reference: Mapping[str, Any]) -> DenseCheckSettings:
+        """:meth:`coerce` with the ``n_points`` a certificate's ``reference`` figures record."""
+        return cls.coerce(value, n_points=int(reference.get("dense_check", {})
+                                              .get("n_points", 200_000)))
 
     def checks(self, index: int) -> bool:
         """Whether environment ``index`` is checked: evenly spaced, ``floor(R * fraction)`` of
@@ -261,15 +268,16 @@ def make_spec(
         reference = reference or family.reference_settings
         family = None
     if family is not None:
-        return _family_spec(n_environments, n_samples, seed=seed, states=states, config=config,
-                            scene_distribution=scene_distribution, reference=reference,
-                            dense_check=dense_check, closed_loop=closed_loop, kind=kind,
-                            family=family)
-    if config is not None and not isinstance(config, MPCConfig):
-        raise TypeError(f"config must be an MPCConfig, got {type(config).__name__}")
-    if scene_distribution is not None and not isinstance(scene_distribution, SceneDistribution):
-        raise TypeError(f"scene_distribution must be a SceneDistribution, got "
-                        f"{type(scene_distribution).__name__}")
+        _refuse_arena_options(family, config=config, scene_distribution=scene_distribution,
+                              closed_loop=closed_loop, states=states, reference=reference)
+    else:
+        if config is not None and not isinstance(config, MPCConfig):
+            raise TypeError(f"config must be an MPCConfig, got {type(config).__name__}")
+        if scene_distribution is not None and not isinstance(scene_distribution,
+                                                             SceneDistribution):
+            raise TypeError(f"scene_distribution must be a SceneDistribution, got "
+                            f"{type(scene_distribution).__name__}")
+    default_reference = ReferenceSettings if family is None else FamilyReferenceSettings
     return RunSpec(
         n_environments=check_positive_int("n_environments", n_environments),
         n_samples=_n_samples_tuple(n_samples),
@@ -277,18 +285,17 @@ def make_spec(
         states=states,
         mpc=config if config is not None else MPCConfig(),
         scene_distribution=scene_distribution or SceneDistribution(),
-        reference=reference or ReferenceSettings(),
+        reference=reference or default_reference(),
         dense=DenseCheckSettings.coerce(dense_check),
         closed_loop=closed_loop or ClosedLoopSettings(),
         kind=kind,
+        family=None if family is None else FamilySpec.of(family),
     )
 
 
-def _family_spec(n_environments: int, n_samples: int | Sequence[int], *, seed: int, states: str,
-                 config: Any, scene_distribution: Any, reference: Any,
-                 dense_check: float | DenseCheckSettings, closed_loop: Any, kind: str,
-                 family: Any) -> RunSpec:
-    """The :class:`RunSpec` of a family other than the arena (arena-only options refused)."""
+def _refuse_arena_options(family: Any, *, config: Any, scene_distribution: Any,
+                          closed_loop: Any, states: str, reference: Any) -> None:
+    """Refuse the arena-only options for a family other than the arena."""
     for name, value in (("config", config), ("scene_distribution", scene_distribution),
                         ("closed_loop", closed_loop)):
         if value is not None:
@@ -300,16 +307,3 @@ def _family_spec(n_environments: int, n_samples: int | Sequence[int], *, seed: i
     if reference is not None and not isinstance(reference, FamilyReferenceSettings):
         raise TypeError(f"reference for a family must be FamilyReferenceSettings, got "
                         f"{type(reference).__name__}")
-    return RunSpec(
-        n_environments=check_positive_int("n_environments", n_environments),
-        n_samples=_n_samples_tuple(n_samples),
-        seed=seed,
-        states=states,
-        mpc=MPCConfig(),
-        scene_distribution=SceneDistribution(),
-        reference=reference or FamilyReferenceSettings(),
-        dense=DenseCheckSettings.coerce(dense_check),
-        closed_loop=ClosedLoopSettings(),
-        kind=kind,
-        family=FamilySpec.of(family),
-    )

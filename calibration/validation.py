@@ -38,7 +38,7 @@ from nmpc_gap.calibration.aggregate import gap_quantile, reference_figures, spli
 from nmpc_gap.calibration.driver import execute
 from nmpc_gap.calibration.family_validation import family_validation_spec
 from nmpc_gap.calibration.files import savez_atomic, write_text_atomic
-from nmpc_gap.calibration.options import ExecutionOptions, split_options
+from nmpc_gap.calibration.options import VALIDATION_DEFAULTS, ValidationOptions, split_options
 from nmpc_gap.calibration.reference import ReferenceSettings
 from nmpc_gap.calibration.spec import ClosedLoopSettings, DenseCheckSettings, RunSpec
 from nmpc_gap.certify._validation import check_positive_int, check_probability
@@ -210,8 +210,7 @@ def spec_from_certificates(
                                "not produced by nmpc_gap.calibration.calibrate") from None
     cl = first.reference.get("closed_loop")
     closed_loop = ClosedLoopSettings(**cl) if cl else ClosedLoopSettings()
-    dense = DenseCheckSettings.coerce(
-        dense_check, n_points=int(first.reference.get("dense_check", {}).get("n_points", 200_000)))
+    dense = DenseCheckSettings.for_certificate(dense_check, first.reference)
     spec = RunSpec(
         n_environments=check_positive_int("n_environments", n_environments),
         n_samples=tuple(int(c.n_samples) for c in certificates),
@@ -267,13 +266,7 @@ def _result(cert: CalibrationCertificate, k: int, spec: RunSpec,
 def validate_many(
     certificates: Sequence[CertificateSource],
     n_environments: int = 50_000,
-    *,
-    seed: int | None = None,
-    interval_level: float = 0.95,
-    dense_check: float | DenseCheckSettings = 0.0,
-    verify_key: KeySource | None = None,
-    family: Any = None,
-    **options: Unpack[ExecutionOptions],
+    **options: Unpack[ValidationOptions],
 ) -> dict[int, ValidationResult]:
     """Validate certificates that differ only in ``N_p`` on shared fresh environments.
 
@@ -282,14 +275,16 @@ def validate_many(
     """
     if isinstance(certificates, (CalibrationCertificate, str, os.PathLike)):
         raise TypeError("validate_many takes a sequence of certificates; use validate for one")
+    settings = {k: options.pop(k, v) for k, v in VALIDATION_DEFAULTS.items()}
+    verify_key = settings["verify_key"]
     key = None if verify_key is None else as_signing_key(verify_key)
     certs = [_load(c, key) for c in certificates]
     if not certs:
         raise ValueError("certificates must not be empty")
-    level = check_probability("interval_level", interval_level, high_open=True)
+    level = check_probability("interval_level", settings["interval_level"], high_open=True)
     _, execution = split_options(dict(options), "validate_many", spec=False)
-    spec = spec_from_certificates(certs, n_environments, seed=seed, dense_check=dense_check,
-                                  family=family)
+    spec = spec_from_certificates(certs, n_environments, seed=settings["seed"],
+                                  dense_check=settings["dense_check"], family=settings["family"])
     records, timing = execute(spec, desc="validate", **execution)
     return {cert.n_samples: _result(cert, k, spec, records, level, timing)
             for k, cert in enumerate(certs)}
@@ -298,13 +293,7 @@ def validate_many(
 def validate(
     certificate: CertificateSource,
     n_environments: int = 50_000,
-    *,
-    seed: int | None = None,
-    interval_level: float = 0.95,
-    dense_check: float | DenseCheckSettings = 0.0,
-    verify_key: KeySource | None = None,
-    family: Any = None,
-    **options: Unpack[ExecutionOptions],
+    **options: Unpack[ValidationOptions],
 ) -> ValidationResult:
     """Validate a certificate on ``n_environments`` fresh environments (paper Fig. 4).
 
@@ -314,10 +303,12 @@ def validate(
         The certificate (several sharing environments: :func:`validate_many`).
     n_environments : int
         Fresh environments (paper: 50 000).
+    **options
+        :class:`~nmpc_gap.calibration.options.ValidationOptions`:
     seed : int, optional
         Root seed (default: the certificate's); environments are disjoint from calibration's.
     interval_level : float
-        Level of the Clopper-Pearson interval of ``P[gap <= bound]``.
+        Level of the Clopper-Pearson interval of ``P[gap <= bound]`` (default 0.95).
     dense_check : float or DenseCheckSettings
         Share of validation environments whose reference gets the dense check (default none).
     verify_key : key file path, SigningKey or bytes, optional
@@ -328,17 +319,16 @@ def validate(
         The problem family of the certificate (:mod:`~nmpc_gap.calibration.family`); needed,
         and checked against the certificate (name, identity, configuration), for a family
         other than the arena.
-    **options
-        :class:`~nmpc_gap.calibration.options.ExecutionOptions` (``workers``, ``checkpoint``,
-        ``resume``, ``progress``, ``batch_size``), as for :func:`~nmpc_gap.calibration.calibrate`.
+    workers, checkpoint, resume, progress, batch_size
+        The :class:`~nmpc_gap.calibration.options.ExecutionOptions`, as for
+        :func:`~nmpc_gap.calibration.calibrate`.
     """
     if not isinstance(certificate, (CalibrationCertificate, str, os.PathLike)):
         raise TypeError(f"validate takes one certificate or path, got "
                         f"{type(certificate).__name__}; use validate_many for several")
-    split_options(dict(options), "validate", spec=False)
-    results = validate_many([certificate], n_environments, seed=seed,
-                            interval_level=interval_level, dense_check=dense_check,
-                            verify_key=verify_key, family=family, **options)
+    split_options({k: v for k, v in options.items() if k not in VALIDATION_DEFAULTS},
+                  "validate", spec=False)
+    results = validate_many([certificate], n_environments, **options)
     return next(iter(results.values()))
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from functools import cached_property
 from typing import Any, ClassVar
 
@@ -38,6 +38,7 @@ from nmpc_gap.arena.scene_fields import (
     check_radii,
     check_shapes,
     check_workspace,
+    distribution_dict,
     frozen_array,
     geometry_dict,
     geometry_kwargs,
@@ -444,9 +445,7 @@ class SceneDistribution:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON parameters (for configuration hashes)."""
-        d = asdict(self)
-        d["grid_shape"] = list(self.grid_shape)
-        return {"kind": "nmpc_gap.SceneDistribution", **d}
+        return distribution_dict(self, "nmpc_gap.SceneDistribution")
 
     def sample(self, rng: int | np.random.Generator | None = None) -> Scene:
         """One scene, uniform on ``D``; everything is drawn from ``rng``.

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Sequence
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
@@ -29,6 +30,7 @@ __all__ = [
     "radius_excess",
     "geometry_dict",
     "geometry_kwargs",
+    "distribution_dict",
 ]
 
 
@@ -121,6 +123,15 @@ def geometry_dict(scene: Any) -> dict[str, Any]:
         "agent_radius": scene.agent_radius,
         "other_radii": list(scene.other_radii or ()),
     }
+
+
+def _lists(value: Any) -> Any:
+    return [_lists(v) for v in value] if isinstance(value, tuple | list) else value
+
+
+def distribution_dict(distribution: Any, kind: str) -> dict[str, Any]:
+    """A scene distribution's ``to_dict``: ``kind`` then its fields, tuples as lists."""
+    return {"kind": kind, **{k: _lists(v) for k, v in asdict(distribution).items()}}
 
 
 def geometry_kwargs(geo: Any) -> dict[str, Any]:

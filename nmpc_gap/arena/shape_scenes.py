@@ -14,7 +14,7 @@ MPC's certified configuration like the paper's distribution does.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -29,6 +29,7 @@ from nmpc_gap.arena.grid import (
     check_grid_shape,
 )
 from nmpc_gap.arena.scene import Scene
+from nmpc_gap.arena.scene_fields import distribution_dict
 from nmpc_gap.arena.unicycle import ROBOT_RADIUS
 from nmpc_gap.certify._validation import (
     as_generator,
@@ -88,20 +89,11 @@ class ShapeSceneDistribution:
 
     def to_dict(self) -> dict[str, Any]:
         """Plain-JSON parameters (for configuration hashes)."""
-        d = asdict(self)
-        d["workspace"] = [list(self.workspace[0]), list(self.workspace[1])]
-        for key in ("rectangle_size", "circle_radius", "grid_shape"):
-            d[key] = list(d[key])
-        return {"kind": "nmpc_gap.ShapeSceneDistribution", **d}
+        return distribution_dict(self, "nmpc_gap.ShapeSceneDistribution")
 
     def sample(self, rng: int | np.random.Generator | None = None) -> Scene:
-        """One scene; everything is drawn from ``rng``.
-
-        Raises
-        ------
-        RuntimeError
-            If no scene satisfying the rules was drawn in ``max_tries`` attempts.
-        """
+        """One scene, everything drawn from ``rng``; a ``RuntimeError`` if none satisfying the
+        rules was drawn in ``max_tries`` attempts."""
         g = as_generator(rng)
         low, high = np.array(self.workspace[0]), np.array(self.workspace[1])
         for _ in range(self.max_tries):

@@ -202,7 +202,9 @@ def _pose(name: str, value: Any) -> np.ndarray:
     return x
 
 
-def _positions(name: str, value: Any) -> np.ndarray:
+def check_positions(name: str, value: Any) -> np.ndarray:
+    """Uncontrolled agents' ``(m, 2)`` positions (C-contiguous) from positions or ``(m, 3)``
+    poses; a ``ValueError`` naming ``name`` unless finite and of one of those shapes."""
     o = np.asarray(value, dtype=float)
     if o.ndim == 1 and o.size == 0:
         o = o.reshape(0, 2)
@@ -269,12 +271,12 @@ class WaypointProblem:
         self.scene = scene
         self.config = config if config is not None else MPCConfig()
         self.state = _pose("state", state)
-        self.others = _positions("others", scene.other_positions if others is None else others)
+        self.others = check_positions("others", scene.other_positions if others is None else others)
         c = self.config
         m = self.others.shape[0]
         vel = np.zeros((m, 2))
         if c.others_prediction == "constant_velocity" and others_velocity is not None:
-            vel = _positions("others_velocity", others_velocity)
+            vel = check_positions("others_velocity", others_velocity)
             if vel.shape != (m, 2):
                 raise ValueError(f"others_velocity must have shape ({m}, 2), got {vel.shape}")
         steps = c.dt * np.arange(1, c.horizon + 1)
@@ -438,14 +440,7 @@ class PercentileMPC:
         ``family`` (e.g. ``ArenaFamily()``) the certificate must also name that family
         (:func:`nmpc_gap.mpc.family.check_family`); one made for another family is refused.
         """
-        cert = certificate
-        if not isinstance(cert, CalibrationCertificate):
-            cert = CalibrationCertificate.from_json(certificate, verify_key=verify_key)
-        else:
-            cert.check_consistent()
-            if verify_key is not None:
-                cert.verify(verify_key)
-        cert.check_usable()
+        cert = CalibrationCertificate.for_attach(certificate, verify_key=verify_key)
         check_attachable(cert, family, n_samples=self.config.n_samples,
                          horizon=self.config.horizon, configuration=self.configuration())
         self.certificate = cert
@@ -500,18 +495,8 @@ class PercentileMPC:
         else:
             waypoint = prob.state[:2].copy()
             control = prob.fallback_control()
-        cert = self.certificate
-        sol = MPCSolution(
-            waypoint=waypoint,
-            control=np.clip(control, U_LOW, U_HIGH),
-            cost=float(res.cost),
-            feasible=bool(feasible),
-            fallback=not feasible,
-            result=res,
-            gap_bound=None if cert is None else cert.bound,
-            epsilon=None if cert is None else cert.epsilon,
-            confidence=None if cert is None else cert.confidence,
-        )
+        sol = MPCSolution.of_step(waypoint, np.clip(control, U_LOW, U_HIGH), float(res.cost),
+                                  bool(feasible), res, self.certificate)
         self.last_solution = sol
         return sol
 

@@ -37,7 +37,7 @@ from nmpc_gap.arena.distance_field import distance_field
 from nmpc_gap.arena.fallback import fallback_controls, safest_control
 from nmpc_gap.arena.scene import Scene, barrier
 from nmpc_gap.arena.unicycle import U_HIGH, U_LOW
-from nmpc_gap.arena.waypoint import MPCConfig
+from nmpc_gap.arena.waypoint import MPCConfig, check_positions
 from nmpc_gap.certify.spaces import Annulus
 from nmpc_gap.mpc.sampling import SamplingMPC
 
@@ -49,14 +49,7 @@ def _others(params: Any, m_default: np.ndarray) -> np.ndarray:
         raise TypeError(f"params must be a dict with keys 'others' (and 'others_velocity'), got "
                         f"{type(params).__name__}")
     o = m_default if params is None else params.get("others", m_default)
-    o = np.asarray(o, dtype=float)
-    if o.ndim == 1 and o.size == 0:
-        o = o.reshape(0, 2)
-    if o.ndim != 2 or o.shape[1] not in (2, 3) or not np.all(np.isfinite(o)):
-        raise ValueError(
-            f"params['others'] must be finite (m, 2) positions or (m, 3) poses, got shape {o.shape}"
-        )
-    return o[:, :2]
+    return check_positions("params['others']", o)
 
 
 def waypoint_sampling_mpc(

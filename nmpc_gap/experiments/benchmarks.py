@@ -333,8 +333,7 @@ def run(
     out_dir: pathlib.Path, *, quick: bool = False, seed: int = 0, progress: bool = True
 ) -> dict[str, Any]:
     """Reproduce Table benchmark data; write ``benchmarks.md/.json/.png`` to ``out_dir``."""
-    job = report.Job.start(out_dir, TARGET, quick=quick, seed=seed)
-    config = BenchmarkConfig.quick() if quick else BenchmarkConfig()
+    job, config = report.Job.start(out_dir, TARGET, BenchmarkConfig, quick=quick, seed=seed)
     rows: list[dict[str, Any]] = []
     raw: dict[str, Any] = {}
     for name in reporting.progress(config.functions, desc="benchmarks", enabled=progress,

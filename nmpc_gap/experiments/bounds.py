@@ -284,8 +284,7 @@ def _repeated_summary(key: str, label: str, ok: np.ndarray, ratio: np.ndarray, b
 def run(out_dir: pathlib.Path, *, quick: bool = False, seed: int = 0,
         progress: bool = True) -> dict[str, Any]:
     """Run the comparison; write ``bounds.md``, ``bounds.json`` and ``bounds.png``."""
-    job = report.Job.start(out_dir, TARGET, quick=quick, seed=seed)
-    config = BoundsConfig.quick() if quick else BoundsConfig()
+    job, config = report.Job.start(out_dir, TARGET, BoundsConfig, quick=quick, seed=seed)
     problems = [*benchmark_problems(), tsp_problem(seed, config.tsp_nodes)]
     nmpc, nmpc_note = nmpc_calibration_data(quick=quick, seed=seed)
     notes = [nmpc_note]

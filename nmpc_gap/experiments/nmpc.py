@@ -71,9 +71,8 @@ def run(
     """Reproduce Fig. mpc_gap_info; write ``nmpc.md/.json/.png`` and the certificates."""
     from nmpc_gap.calibration import plot_validation, run_calibration, validate_many
 
-    job = report.Job.start(out_dir, TARGET, quick=quick, seed=seed)
+    job, config = report.Job.start(out_dir, TARGET, NMPCConfig, quick=quick, seed=seed)
     out_dir = job.out_dir
-    config = NMPCConfig.quick() if quick else NMPCConfig()
     certs = run_calibration(
         config.n_environments,
         list(config.n_samples),

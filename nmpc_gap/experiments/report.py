@@ -29,7 +29,7 @@ import time
 import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -46,12 +46,17 @@ __all__ = [
 ]
 
 
+S = TypeVar("S")
+
+
 @dataclass
 class Job:
     """One run of a target: its output directory, settings and wall-clock start.
 
-    ``Job.start(out_dir, target, quick=..., seed=...)`` creates ``out_dir``;
-    :meth:`finish` writes ``<target>.md`` and ``<target>.json`` and returns the JSON dict.
+    ``Job.start(out_dir, target, Settings, quick=..., seed=...)`` creates ``out_dir`` and
+    returns the job with the target's settings (``Settings.quick()`` for a quick run, else
+    ``Settings()``); :meth:`finish` writes ``<target>.md`` and ``<target>.json`` and returns the
+    JSON dict.
     """
 
     out_dir: pathlib.Path
@@ -61,10 +66,12 @@ class Job:
     started: float = field(default_factory=time.perf_counter)
 
     @classmethod
-    def start(cls, out_dir: pathlib.Path, target: str, *, quick: bool, seed: int) -> Job:
+    def start(cls, out_dir: pathlib.Path, target: str, settings: type[S], *, quick: bool,
+              seed: int) -> tuple[Job, S]:
         out = pathlib.Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        return cls(out, target, bool(quick), int(seed))
+        config = settings.quick() if quick else settings()
+        return cls(out, target, bool(quick), int(seed)), config
 
     @property
     def elapsed(self) -> float:

@@ -144,8 +144,7 @@ def run(
     out_dir: pathlib.Path, *, quick: bool = False, seed: int = 0, progress: bool = True
 ) -> dict[str, Any]:
     """Reproduce Fig. changing_V; write ``subset.md/.json/.png`` to ``out_dir``."""
-    job = report.Job.start(out_dir, TARGET, quick=quick, seed=seed)
-    config = SubsetConfig.quick() if quick else SubsetConfig()
+    job, config = report.Job.start(out_dir, TARGET, SubsetConfig, quick=quick, seed=seed)
     f = get_benchmark(config.function)
     if f.dim != 2:
         raise ValueError(f"function must be 2-D for the subset study, got {f.name} ({f.dim}-D)")

@@ -271,8 +271,7 @@ def run(
 
     Returns the JSON-able numbers (see ``tsp.json``).
     """
-    job = report.Job.start(out_dir, TARGET, quick=quick, seed=seed)
-    config = TSPConfig.quick() if quick else TSPConfig()
+    job, config = report.Job.start(out_dir, TARGET, TSPConfig, quick=quick, seed=seed)
     bar = reporting.progress(desc="tsp", total=len(STAGES), enabled=progress)
     bar.set_postfix_str(STAGES[0])
     inst = _instance(seed, config)

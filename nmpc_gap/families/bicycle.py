@@ -11,14 +11,13 @@ constant velocity.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
-from nmpc_gap.certify._validation import check_positive_float, check_positive_int
+from nmpc_gap.families.scenario import ScenarioFamily
 from nmpc_gap.mpc.control_sequence import control_sequence_space, control_sequences
-from nmpc_gap.mpc.problem import StepProblem
 from nmpc_gap.mpc.sampling import SamplingMPC
 
 __all__ = ["DT", "WHEELBASE", "U_LOW", "U_HIGH", "bicycle", "BicycleCorridor"]
@@ -65,7 +64,7 @@ def clear_of_obstacles(traj: np.ndarray, Z: np.ndarray, params: dict[str, Any]) 
 
 
 @dataclass(frozen=True)
-class BicycleCorridor:
+class BicycleCorridor(ScenarioFamily):
     """The family: a drawn start, goal and moving obstacles; the bicycle's step problem.
 
     Scenario: start ``(0, y0, heading, speed)`` with ``y0 ~ U(-0.4, 0.4)``, heading
@@ -82,18 +81,7 @@ class BicycleCorridor:
     infeasible_cost: float = 100.0
 
     name: ClassVar[str] = "bicycle-corridor"
-
-    def __post_init__(self) -> None:
-        check_positive_int("horizon", self.horizon)
-        check_positive_int("n_obstacles", self.n_obstacles)
-        for key in ("half_width", "obstacle_speed", "goal_distance", "infeasible_cost"):
-            check_positive_float(key, getattr(self, key))
-
-    def identity(self) -> dict[str, Any]:
-        return asdict(self)
-
-    def configuration(self) -> dict[str, Any]:
-        return {"horizon": self.horizon, "infeasible_cost": self.infeasible_cost}
+    POSITIVE_FLOATS = ("half_width", "obstacle_speed", "goal_distance", "infeasible_cost")
 
     def controller(self, n_samples: int = 300, rng: Any = None) -> SamplingMPC:
         """The controller this family's certificates are for."""
@@ -116,7 +104,3 @@ class BicycleCorridor:
             "velocities": rng.uniform(-self.obstacle_speed, self.obstacle_speed, (m, 2)),
         }
         return x0, params
-
-    def sample(self, rng: np.random.Generator) -> StepProblem:
-        x0, params = self.scenario(rng)
-        return self.controller().problem(x0, params=params)

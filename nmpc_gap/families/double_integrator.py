@@ -8,14 +8,13 @@ predicted position clear of the circles and the cost is the predicted distance t
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
 
-from nmpc_gap.certify._validation import check_positive_float, check_positive_int
 from nmpc_gap.certify.spaces import Box
-from nmpc_gap.mpc.problem import StepProblem
+from nmpc_gap.families.scenario import ScenarioFamily
 from nmpc_gap.mpc.sampling import SamplingMPC
 
 __all__ = ["DT", "A_MAX", "MARGIN", "double_integrator", "pd_to_waypoint", "around",
@@ -53,7 +52,7 @@ def to_goal(traj: np.ndarray, Z: np.ndarray, params: dict[str, Any]) -> np.ndarr
 
 
 @dataclass(frozen=True)
-class DoubleIntegratorObstacles:
+class DoubleIntegratorObstacles(ScenarioFamily):
     """The family: a drawn goal, start velocity and circles between them; the waypoint problem.
 
     Scenario: the robot at the origin with velocity ``~ U(-0.3, 0.3)^2``; the goal at distance
@@ -67,17 +66,6 @@ class DoubleIntegratorObstacles:
     infeasible_cost: float = 100.0
 
     name: ClassVar[str] = "double-integrator-obstacles"
-
-    def __post_init__(self) -> None:
-        check_positive_int("horizon", self.horizon)
-        check_positive_int("n_obstacles", self.n_obstacles)
-        check_positive_float("infeasible_cost", self.infeasible_cost)
-
-    def identity(self) -> dict[str, Any]:
-        return asdict(self)
-
-    def configuration(self) -> dict[str, Any]:
-        return {"horizon": self.horizon, "infeasible_cost": self.infeasible_cost}
 
     def controller(self, n_samples: int = 300, rng: Any = None) -> SamplingMPC:
         """The controller this family's certificates are for."""
@@ -101,7 +89,3 @@ class DoubleIntegratorObstacles:
             "radii": rng.uniform(0.25, 0.45, m),
         }
         return x0, params
-
-    def sample(self, rng: np.random.Generator) -> StepProblem:
-        x0, params = self.scenario(rng)
-        return self.controller().problem(x0, params=params)

@@ -414,6 +414,22 @@ class CalibrationCertificate(SerializableCertificate):
             raise type(exc)(f"{path}: {exc}") from None
 
     # ------------------------------------------------------------------ checks
+    @classmethod
+    def for_attach(cls, certificate: CalibrationCertificate | str | os.PathLike[str], *,
+                   verify_key: KeySource | None = None) -> CalibrationCertificate:
+        """The certificate a controller's ``attach`` takes, checked: a path is loaded with
+        :meth:`from_json`, an object gets :meth:`check_consistent` (and :meth:`verify` with
+        ``verify_key``); either must then pass :meth:`check_usable`."""
+        if isinstance(certificate, CalibrationCertificate):
+            cert = certificate
+            cert.check_consistent()
+            if verify_key is not None:
+                cert.verify(verify_key)
+        else:
+            cert = cls.from_json(certificate, verify_key=verify_key)
+        cert.check_usable()
+        return cert
+
     def check_consistent(self) -> None:
         """Steps 1-2 on this object (for certificates built or edited in memory)."""
         type(self).validate_dict(self.to_dict())

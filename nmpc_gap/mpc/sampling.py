@@ -207,14 +207,7 @@ class SamplingMPC:
         :mod:`nmpc_gap.mpc.family`) needs ``family``: one made for another family name,
         identity, ``n_samples``, ``horizon`` or ``infeasible_cost`` is refused, naming it.
         """
-        cert = certificate
-        if not isinstance(cert, CalibrationCertificate):
-            cert = CalibrationCertificate.from_json(certificate, verify_key=verify_key)
-        else:
-            cert.check_consistent()
-            if verify_key is not None:
-                cert.verify(verify_key)
-        cert.check_usable()
+        cert = CalibrationCertificate.for_attach(certificate, verify_key=verify_key)
         check_attachable(cert, family, n_samples=self.n_samples, horizon=self.horizon,
                          infeasible_cost=self.infeasible_cost,
                          configuration=None if family is not None else self.configuration())
@@ -251,18 +244,7 @@ class SamplingMPC:
             decision, control = res.x, prob.control(res.x)
         else:
             decision, control = self._fallback(prob, res, margin)
-        cert = self.certificate
-        sol = MPCSolution(
-            waypoint=decision,
-            control=control,
-            cost=res.cost,
-            feasible=feasible,
-            fallback=not feasible,
-            result=res,
-            gap_bound=None if cert is None else cert.bound,
-            epsilon=None if cert is None else cert.epsilon,
-            confidence=None if cert is None else cert.confidence,
-        )
+        sol = MPCSolution.of_step(decision, control, res.cost, feasible, res, self.certificate)
         self.last_solution = sol
         return sol
 

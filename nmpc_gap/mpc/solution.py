@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from nmpc_gap.certify.percentile import PercentileResult
+
+if TYPE_CHECKING:
+    from nmpc_gap.mpc.certificate import CalibrationCertificate
 
 __all__ = ["MPCSolution"]
 
@@ -52,3 +56,22 @@ class MPCSolution:
     def decision(self) -> np.ndarray:
         """The chosen decision ``Z*``: the same array as :attr:`waypoint`."""
         return self.waypoint
+
+    @classmethod
+    def of_step(cls, decision: np.ndarray, control: np.ndarray, cost: float, feasible: bool,
+                result: PercentileResult,
+                certificate: CalibrationCertificate | None) -> MPCSolution:
+        """A step's record: a fallback when not ``feasible``; the bound, ``epsilon`` and
+        ``confidence`` of ``certificate`` when one is attached."""
+        cert = certificate
+        return cls(
+            waypoint=decision,
+            control=control,
+            cost=cost,
+            feasible=feasible,
+            fallback=not feasible,
+            result=result,
+            gap_bound=None if cert is None else cert.bound,
+            epsilon=None if cert is None else cert.epsilon,
+            confidence=None if cert is None else cert.confidence,
+        )

@@ -41,6 +41,14 @@ def test_clopper_pearson_matches_scipy():
         clopper_pearson(5, 4)
 
 
+def test_dense_settings_for_certificate_keep_its_n_points():
+    recorded = {"dense_check": {"n_points": 4000}}
+    assert DenseCheckSettings.for_certificate(0.5, recorded) == DenseCheckSettings(0.5, 4000)
+    assert DenseCheckSettings.for_certificate(0.5, {}) == DenseCheckSettings(0.5, 200_000)
+    given = DenseCheckSettings(0.2, 10)
+    assert DenseCheckSettings.for_certificate(given, recorded) is given
+
+
 def test_validation_environments_are_fresh():
     common = {"seed": 8, "states": "start", "config": None, "scene_distribution": None,
               "reference": None, "dense_check": 0.0, "closed_loop": None}
