@@ -30,8 +30,8 @@ from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize
+from threadpoolctl import threadpool_limits
 
-from nmpc_gap.calibration.blas_threads import single_blas_thread
 from nmpc_gap.certify._validation import check_positive_float, check_positive_int
 
 __all__ = ["FamilyReferenceSettings", "FamilyReference", "checked_problem", "checked_cost",
@@ -249,7 +249,7 @@ def family_reference(problem: Any, settings: FamilyReferenceSettings,
         ends: list[np.ndarray] = []
         for i in _distinct(U, JU, s.top_k, s.distinct_radius,
                            None if low is None else high - low):
-            with single_blas_thread():
+            with threadpool_limits(limits=1, user_api="blas"):
                 res = (_lbfgsb(best, U[i], low, high, s) if low is not None
                        else _nelder_mead(best, U[i], space, s))
             out["success"].append(bool(res.success))
