@@ -19,14 +19,16 @@ well: the robots still never enter an obstacle or leave the workspace.
 
 from __future__ import annotations
 
-from typing import Final
+import functools
+import math
+from typing import Any, Final
 
 import numpy as np
 from numpy.typing import NDArray
 
-from nmpc_gap.arena.grid import EDGE_TOLERANCE
+from nmpc_gap.arena.grid import EDGE_TOLERANCE, cell_bounds
 from nmpc_gap.arena.scene import Scene
-from nmpc_gap.arena.unicycle import ANGULAR_GAIN, LINEAR_GAIN, lyapunov_control, unicycle_step
+from nmpc_gap.arena.unicycle import ANGULAR_GAIN, LINEAR_GAIN, TWO_PI, U_HIGH, U_LOW
 
 __all__ = ["ARRIVAL_TOLERANCE", "ALIGN_TOLERANCE", "CellRandomWalk"]
 
@@ -37,10 +39,42 @@ ALIGN_TOLERANCE: Final = 0.3
 its target, so it drives (nearly) straight between cell centres."""
 
 _NEIGHBOURS: Final = ((1, 0), (-1, 0), (0, 1), (0, -1))
+_SIN_ALIGN: Final = float(np.sin(ALIGN_TOLERANCE))
+_V_LOW, _W_LOW = (float(u) for u in U_LOW)
+_V_HIGH, _W_HIGH = (float(u) for u in U_HIGH)
+
+Cell = tuple[int, int]
+
+
+@functools.lru_cache(maxsize=64)
+def _cells(grid_shape: tuple[int, int], low: tuple[float, float], high: tuple[float, float]
+           ) -> tuple[NDArray[np.float64], NDArray[np.float64], tuple[Any, ...]]:
+    """Cell corners ``(rows, cols, 2)`` of a ``grid_shape`` grid over the workspace
+    ``[low, high]`` (:meth:`Scene.cell_bounds`) and, per cell, ``(low, high, centre)`` as float
+    pairs."""
+    rows, cols = grid_shape
+    w_low, w_high = np.array(low), np.array(high)
+    bounds = [cell_bounds(r, c, grid_shape, w_low, w_high) for r in range(rows)
+              for c in range(cols)]
+    lows = np.array([b[0] for b in bounds], dtype=np.float64).reshape(rows, cols, 2)
+    highs = np.array([b[1] for b in bounds], dtype=np.float64).reshape(rows, cols, 2)
+    centres = 0.5 * (lows + highs)
+    per_cell = tuple(
+        tuple((tuple(lows[r, c].tolist()), tuple(highs[r, c].tolist()),
+               tuple(centres[r, c].tolist())) for c in range(cols))
+        for r in range(rows))
+    for arr in (lows, highs):
+        arr.setflags(write=False)
+    return lows, highs, per_cell
 
 
 class CellRandomWalk:
     """The segments (from cell, to cell) the uncontrolled robots drive, and one step of them.
+
+    Poses are lists ``[x, y, heading]`` of Python floats and one step does, robot by robot, the
+    floating-point operations of :func:`~nmpc_gap.arena.unicycle.lyapunov_control` and
+    :func:`~nmpc_gap.arena.unicycle.unicycle_step` (numpy's ``hypot`` and ``arctan2``, whose
+    results may differ in the last bit from :mod:`math`'s).
 
     Args:
         grid_shape: ``(rows, cols)`` of the environment's grid.
@@ -53,20 +87,38 @@ class CellRandomWalk:
         self.free = np.ones(grid_shape, dtype=bool)
         self.cell_lows = np.zeros((*grid_shape, 2))  # cell corners, [row, col] -> (x, y)
         self.cell_highs = np.zeros((*grid_shape, 2))
-        self.segment_from = np.zeros((n_robots, 2), dtype=np.intp)
-        self.segment_to = np.zeros((n_robots, 2), dtype=np.intp)
+        self.segment_from: list[Cell] = [(0, 0)] * n_robots
+        self.segment_to: list[Cell] = [(0, 0)] * n_robots
+        self._free: list[list[bool]] = []
+        self._per_cell: tuple[Any, ...] = ()
 
     def start(self, scene: Scene, positions: NDArray[np.float64]) -> None:
         """Begin in ``scene`` with the robots at ``positions`` ``(n, 2)``, each in its own cell."""
         self.scene = scene
         self.free = ~np.array(scene.obstacle_mask, dtype=bool)
+        self._free = self.free.tolist()
+        self.cell_lows, self.cell_highs, self._per_cell = _cells(
+            self.grid_shape, tuple(scene.workspace_low.tolist()),
+            tuple(scene.workspace_high.tolist()))
+        cells = self._cells_of(positions.tolist())
+        if any(not self._free[r][c] for r, c in cells):  # on an obstacle's edge: repair
+            cells = [(int(r), int(c)) for r, c in self._start_cells(positions).tolist()]
+        self.segment_from = list(cells)
+        self.segment_to = list(cells)
+
+    def _cells_of(self, points: list[list[float]]) -> list[Cell]:
+        """:meth:`Scene.cell_index` of each point ``[x, y]`` (half-open cells, clipped)."""
+        assert self.scene is not None
         rows, cols = self.grid_shape
-        bounds = [scene.cell_bounds(r, c) for r in range(rows) for c in range(cols)]
-        self.cell_lows = np.array([b[0] for b in bounds], dtype=np.float64).reshape(rows, cols, 2)
-        self.cell_highs = np.array([b[1] for b in bounds], dtype=np.float64).reshape(rows, cols, 2)
-        cells = self._start_cells(positions)
-        self.segment_from = cells.copy()
-        self.segment_to = cells.copy()
+        low_x, low_y = self.scene.workspace_low.tolist()
+        w, h = self.scene.cell_size
+        out = []
+        for x, y in points:
+            c = math.floor((x - low_x) / w)
+            r = math.floor((y - low_y) / h)
+            out.append((0 if r < 0 else (rows - 1 if r > rows - 1 else r),
+                        0 if c < 0 else (cols - 1 if c > cols - 1 else c)))
+        return out
 
     def _start_cells(self, points: NDArray[np.float64]) -> NDArray[np.intp]:
         """(row, col) ``(n, 2)`` of a non-obstacle cell whose closed bounds contain each point.
@@ -97,68 +149,78 @@ class CellRandomWalk:
                 break
         return cells
 
-    def _centres(self, cells: NDArray[np.intp]) -> NDArray[np.float64]:
-        """Centres ``(n, 2)`` of the cells ``(n, 2)`` given as (row, col)."""
-        r, c = cells[:, 0], cells[:, 1]
-        return 0.5 * (self.cell_lows[r, c] + self.cell_highs[r, c])
-
-    def _next_cell(self, current: NDArray[np.intp], previous: NDArray[np.intp],
-                   rng: np.random.Generator) -> NDArray[np.intp]:
+    def _next_cell(self, current: Cell, previous: Cell, rng: np.random.Generator) -> Cell:
         """A uniformly drawn free 4-neighbour of ``current``, not ``previous`` unless forced."""
         rows, cols = self.grid_shape
+        free = self._free
+        r0, c0 = current
         options = []
         for dr, dc in _NEIGHBOURS:
-            r, c = int(current[0]) + dr, int(current[1]) + dc
-            if 0 <= r < rows and 0 <= c < cols and self.free[r, c]:
+            r, c = r0 + dr, c0 + dc
+            if 0 <= r < rows and 0 <= c < cols and free[r][c]:
                 options.append((r, c))
         if not options:  # an isolated free cell: stay at its centre
-            return current.copy()
-        forward = [cell for cell in options if cell != (int(previous[0]), int(previous[1]))]
+            return current
+        forward = [cell for cell in options if cell != previous]
         choices = forward or options
-        return np.array(choices[int(rng.integers(len(choices)))], dtype=np.intp)
+        return choices[int(rng.integers(len(choices)))]
 
-    def _advance_targets(self, positions: NDArray[np.float64], rng: np.random.Generator) -> None:
-        """Robots that arrived at their target cell's centre draw the next cell."""
-        targets = self._centres(self.segment_to)
-        arrived = np.linalg.norm(positions - targets, axis=1) <= ARRIVAL_TOLERANCE
-        for i in np.flatnonzero(arrived):
-            following = self._next_cell(self.segment_to[i], self.segment_from[i], rng)
-            self.segment_from[i] = self.segment_to[i]
-            self.segment_to[i] = following
+    def step(self, poses: list[list[float]], rng: np.random.Generator, queries: Any, *,
+             max_speed: float, gain: float, dt: float) -> list[list[float]]:
+        """The poses after one step of ``dt`` from ``poses``, new targets from ``rng``.
 
-    def step(self, poses: NDArray[np.float64], rng: np.random.Generator, *, max_speed: float,
-             gain: float, dt: float) -> NDArray[np.float64]:
-        """The poses ``(n, 3)`` after one step of ``dt`` from ``poses``, new targets from ``rng``.
-
-        ``max_speed`` clips the linear speed; ``gain`` scales both controller gains.
+        ``queries.free(x, y)`` says whether a point is in the workspace and not in an obstacle
+        (:mod:`nmpc_gap.envs.arena_queries`); ``max_speed`` clips the linear speed; ``gain``
+        scales both controller gains.
         """
         assert self.scene is not None
-        old = poses
-        self._advance_targets(old[:, :2], rng)
-        targets = self._centres(self.segment_to)
-        parked = np.all(self.segment_from == self.segment_to, axis=1) & (
-            np.linalg.norm(old[:, :2] - targets, axis=1) <= ARRIVAL_TOLERANCE)
+        kv, kw = LINEAR_GAIN * gain, ANGULAR_GAIN * gain
+        hypot, arctan2 = np.hypot, np.arctan2
+        cos, sin, sqrt = math.cos, math.sin, math.sqrt
+        per_cell = self._per_cell
+        out = []
+        for i, (px, py, heading) in enumerate(poses):
+            start, target = self.segment_from[i], self.segment_to[i]
+            tx, ty = per_cell[target[0]][target[1]][2]
+            ex, ey = px - tx, py - ty
+            if sqrt(ex * ex + ey * ey) <= ARRIVAL_TOLERANCE:  # arrived: draw the next cell
+                start, target = target, self._next_cell(target, start, rng)
+                self.segment_from[i], self.segment_to[i] = start, target
+                tx, ty = per_cell[target[0]][target[1]][2]
+                ex, ey = px - tx, py - ty
+            parked = start == target and sqrt(ex * ex + ey * ey) <= ARRIVAL_TOLERANCE
 
-        controls = np.array(lyapunov_control(old, targets, linear_gain=LINEAR_GAIN * gain,
-                                             angular_gain=ANGULAR_GAIN * gain),
-                            dtype=np.float64).reshape(-1, 2)
-        controls[:, 0] = np.clip(controls[:, 0], -max_speed, max_speed)
-        offset = targets - old[:, :2]
-        bearing_error = np.arctan2(offset[:, 1], offset[:, 0]) - old[:, 2]
-        misaligned = np.abs(np.sin(bearing_error)) > np.sin(ALIGN_TOLERANCE)  # fwd or backwards
-        controls[misaligned, 0] = 0.0
-        controls[parked] = 0.0
-        moved = np.asarray(unicycle_step(old, controls, dt), dtype=np.float64)
-        turned = np.asarray(unicycle_step(old, controls * np.array([0.0, 1.0]), dt),
-                            dtype=np.float64)
+            # lyapunov_control, then the top speed, the alignment rule and parking
+            dx, dy = tx - px, ty - py
+            dist = float(hypot(dx, dy))
+            err = float(arctan2(dy, dx)) - heading
+            sin_err = sin(err)
+            v = kv * dist * cos(err)  # each clip is np.clip: maximum, then minimum
+            v = (_V_HIGH if v > _V_HIGH else v) if v > _V_LOW else _V_LOW
+            v = (max_speed if v > max_speed else v) if v > -max_speed else -max_speed
+            omega = kw * dist * sin_err
+            omega = (_W_HIGH if omega > _W_HIGH else omega) if omega > _W_LOW else _W_LOW
+            if abs(sin_err) > _SIN_ALIGN:  # fwd or backwards (the bearing error is err)
+                v = 0.0
+            if parked:
+                v = omega = 0.0
 
-        # The rectangle spanned by the segment's two (equal or 4-adjacent, free) cells is convex,
-        # so staying in it keeps the robot out of obstacle cells and inside W.
-        (r0, c0), (r1, c1) = self.segment_from.T, self.segment_to.T
-        box_low = np.minimum(self.cell_lows[r0, c0], self.cell_lows[r1, c1])
-        box_high = np.maximum(self.cell_highs[r0, c0], self.cell_highs[r1, c1])
-        position = moved[:, :2]
-        safe = (np.all((position >= box_low) & (position <= box_high), axis=1)
-                & np.asarray(self.scene.in_workspace(position), dtype=bool)
-                & ~np.asarray(self.scene.in_obstacle(position), dtype=bool))
-        return np.where(safe[:, None], moved, turned)
+            # unicycle_step; heading wrapped to [0, 2 pi) as wrap_angle does
+            new_heading = (heading + omega * dt) % TWO_PI
+            if new_heading >= TWO_PI:
+                new_heading = 0.0
+            cos_h, sin_h = cos(heading), sin(heading)
+            v_dt = v * dt
+            mx, my = px + v_dt * cos_h, py + v_dt * sin_h
+
+            # The rectangle spanned by the segment's two (equal or 4-adjacent, free) cells is
+            # convex, so staying in it keeps the robot out of obstacle cells and inside W.
+            (l0x, l0y), (h0x, h0y), _ = per_cell[start[0]][start[1]]
+            (l1x, l1y), (h1x, h1y), _ = per_cell[target[0]][target[1]]
+            if (min(l0x, l1x) <= mx <= max(h0x, h1x) and min(l0y, l1y) <= my <= max(h0y, h1y)
+                    and queries.free(mx, my)):
+                out.append([mx, my, new_heading])
+            else:  # turn on the spot: the step with controls * (0, 1)
+                zero_dt = (v * 0.0) * dt
+                out.append([px + zero_dt * cos_h, py + zero_dt * sin_h, new_heading])
+        return out

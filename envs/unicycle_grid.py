@@ -3,12 +3,14 @@
 Registered as ``nmpc_gap/UnicycleGrid-v0`` when :mod:`nmpc_gap.envs` is imported. The arena model
 (grid, scenes, barrier ``h``, shortest-path distance ``S``, unicycle dynamics and the Lyapunov
 waypoint controller) lives in :mod:`nmpc_gap.arena`; the uncontrolled robots' random walk in
-:mod:`nmpc_gap.envs.others` and the frames in :mod:`nmpc_gap.envs.rendering`. This module is the
-episode logic: spaces, reset, step, rewards, termination and ``info``.
+:mod:`nmpc_gap.envs.others`, the per-step point queries on Python floats in
+:mod:`nmpc_gap.envs.arena_queries` and the frames in :mod:`nmpc_gap.envs.rendering`. This module
+is the episode logic: spaces, reset, step, rewards, termination and ``info``.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any, Final, Literal
 
@@ -19,16 +21,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from nmpc_gap.arena.distance_field import distance_field
 from nmpc_gap.arena.grid import GRID_SHAPE
-from nmpc_gap.arena.scene import Scene, SceneDistribution, barrier, nearest_distance
-from nmpc_gap.arena.unicycle import (
-    COLLISION_DISTANCE,
-    DT,
-    TWO_PI,
-    U_HIGH,
-    U_LOW,
-    unicycle_step,
-    wrap_angle,
-)
+from nmpc_gap.arena.scene import Scene, SceneDistribution
+from nmpc_gap.arena.unicycle import COLLISION_DISTANCE, DT, TWO_PI, U_HIGH, U_LOW
+from nmpc_gap.envs.arena_queries import agent_collision, nearest, queries_for, wrap
 from nmpc_gap.envs.others import CellRandomWalk
 from nmpc_gap.envs.scenes import check_scene, scene_template
 
@@ -49,6 +44,16 @@ OTHERS_MAX_SPEED: Final = 0.1
 
 OthersMotion = Literal["random_walk", "static"]
 _OTHERS_MOTIONS: Final = ("random_walk", "static")
+
+
+def _float32_round_up() -> float:
+    """The smallest float64 that rounds to float32(2 pi) or above (rounding is monotone)."""
+    top = np.float32(TWO_PI)
+    mid = (float(np.nextafter(top, np.float32(0.0))) + float(top)) / 2.0  # exact in float64
+    return mid if np.float32(mid) >= top else float(np.nextafter(mid, np.inf))
+
+
+_HEADING_ROUNDS_TO_TWO_PI: Final = _float32_round_up()
 
 
 class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
@@ -274,20 +279,22 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.dt = step
         self._make_spaces()
 
-        # Episode state (set by reset).
+        # Episode state (set by reset); poses and velocities are lists of Python floats.
         self._scene: Scene | None = None
         self._field: Any = None
-        self._agent = np.zeros(3)
-        self._others = np.zeros((self.n_others, 3))
-        self._others_velocity = np.zeros((self.n_others, 2))
+        self._queries: Any = None  # arena_queries for the scene and field
+        self._agent = [0.0, 0.0, 0.0]
+        self._others = [[0.0, 0.0, 0.0] for _ in range(self.n_others)]
+        self._others_velocity = [[0.0, 0.0] for _ in range(self.n_others)]
+        self._nearest = math.inf  # distance to the nearest uncontrolled robot
         self._walk = CellRandomWalk(self.grid_shape, self.n_others)
         self._obstacles_obs = np.zeros(self.grid_shape, dtype=np.int8)
         self._goals_obs = np.zeros(self.grid_shape, dtype=np.int8)
-        self._distance = np.inf
+        self._distance = math.inf
         self._waypoints: tuple[NDArray[np.float64], NDArray[np.float64] | None,
                                NDArray[np.float64] | None] | None = None
         self._steps = 0
-        self._trail: list[NDArray[np.float64]] = []  # the robot's positions, for render()
+        self._trail: list[tuple[float, float]] = []  # the robot's positions, for render()
         self._renderer: Any = None
         self._window: Any = None
 
@@ -295,10 +302,13 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         """The action space (U, float32) and the observation space of the class docstring."""
         self._u_low = np.asarray(U_LOW, dtype=np.float64)
         self._u_high = np.asarray(U_HIGH, dtype=np.float64)
+        (self._v_low, self._omega_low), (self._v_high, self._omega_high) = (
+            self._u_low.tolist(), self._u_high.tolist())
         self.action_space = spaces.Box(low=self._u_low.astype(np.float32),
                                        high=self._u_high.astype(np.float32), dtype=np.float32)
         self._pose_low = np.array([*self._template.low, 0.0], dtype=np.float64)
         self._pose_high = np.array([*self._template.high, TWO_PI], dtype=np.float64)
+        self._clip_box = (*self._pose_low[:2].tolist(), *self._pose_high[:2].tolist())
         self.observation_space = spaces.Dict({
             "agent": spaces.Box(self._pose_low.astype(np.float32),
                                 self._pose_high.astype(np.float32), dtype=np.float32),
@@ -320,17 +330,17 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     @property
     def agent_pose(self) -> NDArray[np.float64]:
         """Controlled robot pose ``(x, y, heading)`` in float64 (a copy, not clipped to W)."""
-        return self._agent.copy()
+        return np.array(self._agent, dtype=np.float64)
 
     @property
     def others_poses(self) -> NDArray[np.float64]:
         """Uncontrolled robot poses ``(n_others, 3)`` in float64 (a copy)."""
-        return self._others.copy()
+        return np.array(self._others, dtype=np.float64).reshape(self.n_others, 3)
 
     @property
     def others_velocity(self) -> NDArray[np.float64]:
         """Planar velocities ``(n_others, 2)`` of the uncontrolled robots over the last step."""
-        return self._others_velocity.copy()
+        return np.array(self._others_velocity, dtype=np.float64).reshape(self.n_others, 2)
 
     # ------------------------------------------------------------------ gymnasium API
     def reset(
@@ -359,7 +369,8 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         else:
             scene = self._check_scene(scene)
         self._start_episode(scene)
-        observation, info = self._observation(), self._info(None, False)
+        inside, in_obstacle, _ = self._queries.locate(*self._agent[:2])
+        observation, info = self._observation(), self._info(None, False, in_obstacle or not inside)
         if self.render_mode == "human":
             self.render()
         return observation, info
@@ -370,27 +381,34 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         """Advance the arena by one ``dt`` (default 0.033 s) step with inputs ``action``."""
         if self._scene is None:
             raise RuntimeError("call reset() before step()")
-        control = self._check_action(action)
+        v, omega = self._check_action(action)
         previous_distance = self._distance
 
         self._move_others()
-        self._agent = np.asarray(unicycle_step(self._agent, control, self.dt), dtype=np.float64)
-        self._trail.append(self._agent[:2].copy())
+        # unicycle_step on floats, heading wrapped as wrap_angle does
+        x, y, heading = self._agent
+        v_dt = v * self.dt
+        x, y = x + v_dt * math.cos(heading), y + v_dt * math.sin(heading)
+        self._agent = [x, y, wrap(heading + omega * self.dt)]
+        self._trail.append((x, y))
         self._steps += 1
-        self._distance = self._distance_at(self._agent[:2])
+        queries = self._queries
+        self._distance = queries.distance(x, y)
+        self._nearest = nearest(x, y, self._others)
 
-        collision = self._collision()
-        point = self._agent[None, :2]
-        reached = collision is None and bool(np.asarray(self._scene.in_goal(point))[0])
+        inside, in_obstacle, in_goal = queries.locate(x, y)
+        collision = self._collision(x, y, inside, in_obstacle)
+        reached = collision is None and in_goal
         progress = previous_distance - self._distance
-        reward = float(progress) if np.isfinite(progress) else 0.0
+        reward = progress if math.isfinite(progress) else 0.0
         if reached:
             reward += self.goal_bonus
         if collision is not None:
             reward -= self.collision_penalty
         terminated = reached or collision is not None
 
-        observation, info = self._observation(), self._info(collision, reached)
+        observation = self._observation()
+        info = self._info(collision, reached, in_obstacle or not inside)
         if self.render_mode == "human":
             self.render()
         return observation, reward, terminated, False, info
@@ -410,7 +428,7 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
 
         waypoints, costs, chosen = self._waypoints or (None, None, None)
         text = f"t = {self._steps * self.dt:5.2f} s   S = {self._distance:4.2f} m"
-        args = (self._scene, self._agent, self._others, waypoints, costs, chosen)
+        args = (self._scene, self.agent_pose, self.others_poses, waypoints, costs, chosen)
         if self.render_mode == "rgb_array":
             if self._renderer is None:
                 self._renderer = ArenaRenderer()
@@ -462,6 +480,7 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         """Pickle the episode state; figures and the (cached) distance field are rebuilt."""
         state = self.__dict__.copy()
         state["_field"] = None
+        state["_queries"] = None
         state["_renderer"] = None
         state["_window"] = None
         return state
@@ -471,9 +490,11 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self.__dict__.update(state)
         if self._scene is not None:
             self._field = distance_field(self._scene)
+            self._queries = queries_for(self._scene, self._field)
 
     # ------------------------------------------------------------------ internals
-    def _check_action(self, action: ArrayLike) -> NDArray[np.float64]:
+    def _check_action(self, action: ArrayLike) -> tuple[float, float]:
+        """``(v, omega)`` clipped to U (as ``np.clip``), after the checks of the docstring."""
         try:
             control = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError) as exc:
@@ -482,9 +503,15 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         if control.shape != (2,):
             raise ValueError(f"action must have shape (2,) = (v, omega), got shape "
                              f"{control.shape}")
-        if not np.all(np.isfinite(control)):
+        v, omega = control.tolist()
+        if not (math.isfinite(v) and math.isfinite(omega)):
             raise ValueError(f"action must be finite, got {control.tolist()}")
-        return np.clip(control, self._u_low, self._u_high)
+        v = (self._v_high if v > self._v_high else v) if v > self._v_low else self._v_low
+        if omega <= self._omega_low:  # np.clip: maximum, then minimum
+            omega = self._omega_low
+        elif omega > self._omega_high:
+            omega = self._omega_high
+        return v, omega
 
     def _check_scene(self, scene: Scene | Mapping[str, Any]) -> Scene:
         return check_scene(scene, self._template)
@@ -492,85 +519,81 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
     def _start_episode(self, scene: Scene) -> None:
         self._scene = scene
         self._field = distance_field(scene)
-        agent = np.asarray(scene.agent, dtype=np.float64).reshape(3).copy()
-        agent[2] = wrap_angle(agent[2])
-        self._agent = agent
-        others = np.asarray(scene.others, dtype=np.float64).reshape(-1, 3).copy()
-        others[:, 2] = wrap_angle(others[:, 2])
-        self._others = others
-        self._others_velocity = np.zeros((self.n_others, 2))
+        # the poses as floats, headings wrapped (wrap_angle; the scene's are already)
+        x, y, heading = (float(v) for v in scene.agent)
+        self._agent = [x, y, wrap(heading)]
+        self._others = [[float(px), float(py), wrap(float(h))] for px, py, h in scene.others]
+        others = np.array(self._others, dtype=np.float64).reshape(-1, 3)
+        self._others_velocity = [[0.0, 0.0] for _ in range(self.n_others)]
         self._obstacles_obs = np.array(scene.obstacle_mask, dtype=np.int8)
         self._goals_obs = np.array(scene.goal_mask, dtype=np.int8)
+        self._queries = queries_for(scene, self._field)
         self._walk.start(scene, others[:, :2])
-        self._distance = self._distance_at(agent[:2])
+        self._distance = self._queries.distance(x, y)
+        self._nearest = nearest(x, y, self._others)
         self._waypoints = None
         self._steps = 0
-        self._trail = [agent[:2].copy()]
-
-    def _distance_at(self, position: NDArray[np.float64]) -> float:
-        assert self._field is not None
-        return float(np.asarray(self._field(position.reshape(1, 2)), dtype=np.float64)[0])
+        self._trail = [(x, y)]
 
     def _move_others(self) -> None:
         """One step of the uncontrolled robots (:class:`~nmpc_gap.envs.others.CellRandomWalk`)."""
-        self._others_velocity = np.zeros((self.n_others, 2))
         if self.n_others == 0 or self.others_motion == "static":
+            self._others_velocity = [[0.0, 0.0] for _ in range(self.n_others)]
             return
         old = self._others
-        new = self._walk.step(old, self.np_random, max_speed=self.others_max_speed,
-                              gain=self.others_gain, dt=self.dt)
-        self._others_velocity = (new[:, :2] - old[:, :2]) / self.dt
+        new = self._walk.step(old, self.np_random, self._queries,
+                              max_speed=self.others_max_speed, gain=self.others_gain,
+                              dt=self.dt)
+        dt = self.dt
+        self._others_velocity = [[(n[0] - o[0]) / dt, (n[1] - o[1]) / dt]
+                                 for n, o in zip(new, old, strict=True)]
         self._others = new
 
-    def _min_agent_distance(self) -> float:
-        return nearest_distance(self._agent, self._others)
-
-    def _collision(self) -> str | None:
-        assert self._scene is not None
-        point = self._agent[None, :2]
-        if not bool(np.asarray(self._scene.in_workspace(point))[0]):
+    def _collision(self, x: float, y: float, inside: bool, in_obstacle: bool) -> str | None:
+        if not inside:
             return "workspace"
-        if bool(np.asarray(self._scene.in_obstacle(point))[0]):
+        if in_obstacle:
             return "obstacle"
-        if self._scene.has_default_radii:
-            if self._min_agent_distance() < COLLISION_DISTANCE:
-                return "agent"
-        elif self.n_others and np.any(np.linalg.norm(self._others[:, :2] - point, axis=1)
-                                      < self._scene.collision_distances()):
+        if agent_collision(self._queries, x, y, self._others, self._nearest):
             return "agent"
         return None
 
-    def _pose_observation(self, poses: NDArray[np.float64]) -> NDArray[np.float32]:
-        """Poses clipped to the observation box and cast to float32 without leaving it."""
-        clipped = np.clip(poses, self._pose_low, self._pose_high)
-        clipped[..., 2] = wrap_angle(clipped[..., 2])
-        out = clipped.astype(np.float32)
-        # Rounding is monotone, so x, y stay inside the float32 bounds; a heading just below
-        # 2 pi may round to float32(2 pi), which is the same angle as 0.
-        out[..., 2] = np.where(out[..., 2] >= np.float32(TWO_PI), np.float32(0.0), out[..., 2])
-        return out
+    def _pose_observation(self, pose: list[float]) -> list[float]:
+        """A pose clipped to the observation box, its heading such that the float32 cast stays
+        in it (rounding is monotone, so x, y stay inside the float32 bounds; a heading just
+        below 2 pi would round to float32(2 pi), which is the same angle as 0)."""
+        low_x, low_y, high_x, high_y = self._clip_box
+        x, y, heading = pose  # np.clip is maximum, then minimum
+        x = (high_x if x > high_x else x) if x > low_x else low_x
+        y = (high_y if y > high_y else y) if y > low_y else low_y
+        heading = wrap((TWO_PI if heading > TWO_PI else heading) if heading > 0.0 else 0.0)
+        if heading >= _HEADING_ROUNDS_TO_TWO_PI:
+            heading = 0.0
+        return [x, y, heading]
 
     def _observation(self) -> dict[str, np.ndarray]:
+        others = [self._pose_observation(p) for p in self._others]
         return {
-            "agent": self._pose_observation(self._agent),
-            "others": self._pose_observation(self._others).reshape(self.n_others, 3),
+            "agent": np.array(self._pose_observation(self._agent), dtype=np.float32),
+            "others": np.array(others, dtype=np.float32).reshape(self.n_others, 3),
             "obstacles": self._obstacles_obs.copy(),
             "goals": self._goals_obs.copy(),
         }
 
-    def _info(self, collision: str | None, reached: bool) -> dict[str, Any]:
+    def _info(self, collision: str | None, reached: bool, blocked: bool) -> dict[str, Any]:
+        """``info``; ``blocked``: the robot is in an obstacle or outside the workspace."""
         assert self._scene is not None
-        # always pass the current positions: ``None`` would mean the scene's start positions
-        h = np.asarray(barrier(self._agent[None, :2], self._scene, self._others[:, :2]),
-                       dtype=np.float64)
+        x, y = self._agent[0], self._agent[1]
+        n = self.n_others
         return {
             "scene": self._scene,
-            "distance": float(self._distance),
-            "barrier": float(h[0]),
-            "others_velocity": self._others_velocity.copy(),
+            "distance": self._distance,
+            # the barrier at the others' current positions (not the scene's start positions)
+            "barrier": self._queries.barrier(x, y, self._others, self._nearest, blocked),
+            "others_velocity": np.array(self._others_velocity, dtype=np.float64).reshape(n, 2),
             "collision": collision,
             "reached_goal": bool(reached),
-            "min_agent_distance": self._min_agent_distance(),
-            "agent_state": self._agent.copy(),
-            "others_state": self._others.copy(),
+            "min_agent_distance": self._nearest,
+            "agent_state": np.array(self._agent, dtype=np.float64),
+            "others_state": np.array(self._others, dtype=np.float64).reshape(n, 3),
         }

@@ -114,6 +114,10 @@ def check_cells(name: str, value: Any, shape: tuple[int, int]) -> tuple[tuple[in
     rows, cols = shape
     out = []
     for k, cell in enumerate(value):
+        if type(cell) is tuple and len(cell) == 2 and type(cell[0]) is int and type(
+                cell[1]) is int and 0 <= cell[0] < rows and 0 <= cell[1] < cols:
+            out.append(cell)  # the common case, without the checks below
+            continue
         if (
             isinstance(cell, str | bytes)
             or not isinstance(cell, Sequence | np.ndarray)

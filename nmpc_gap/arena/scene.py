@@ -42,6 +42,7 @@ from nmpc_gap.arena.scene_fields import (
     frozen_array,
     geometry_dict,
     geometry_kwargs,
+    goal_connected,
     radius_excess,
     reachable_cells,
 )
@@ -455,8 +456,6 @@ class SceneDistribution:
         RuntimeError
             If no scene satisfying the rules was drawn in ``max_tries`` attempts.
         """
-        from scipy import ndimage
-
         g = as_generator(rng)
         rows, cols = self.grid_shape
         n_cells = rows * cols
@@ -478,9 +477,7 @@ class SceneDistribution:
             pos = WORKSPACE_LOW + (rc[:, ::-1] + offsets) * size
             if sep2 > 0 and n_oth and np.any(np.sum((pos[1:] - pos[0]) ** 2, axis=1) < sep2):
                 continue
-            labels, _ = ndimage.label((kind != 1).reshape(rows, cols))
-            start = labels[rc[0, 0], rc[0, 1]]
-            if not np.any(labels.reshape(-1)[goals] == start):
+            if not goal_connected(kind.tolist(), int(cells[0]), rows, cols):
                 continue
             poses = np.column_stack([pos, headings]).tolist()
             return Scene(

@@ -16,7 +16,7 @@ import numpy as np
 from nmpc_gap.arena import geometry
 from nmpc_gap.arena.geometry import Rectangle, Shape, as_shape
 from nmpc_gap.arena.grid import WORKSPACE_HIGH, WORKSPACE_LOW
-from nmpc_gap.arena.unicycle import COLLISION_DISTANCE, ROBOT_RADIUS, wrap_angle
+from nmpc_gap.arena.unicycle import COLLISION_DISTANCE, ROBOT_RADIUS, TWO_PI, wrap_angle
 from nmpc_gap.certify._validation import check_nonnegative_float
 
 __all__ = [
@@ -27,6 +27,7 @@ __all__ = [
     "check_general",
     "frozen_array",
     "reachable_cells",
+    "goal_connected",
     "radius_excess",
     "geometry_dict",
     "geometry_kwargs",
@@ -37,6 +38,11 @@ __all__ = [
 def check_pose(
     name: str, value: Any, lo: np.ndarray = WORKSPACE_LOW, hi: np.ndarray = WORKSPACE_HIGH
 ) -> tuple[float, float, float]:
+    if type(value) is tuple and len(value) == 3 and all(type(v) is float for v in value):
+        x, y, th = value  # the common case: skip the type checks below
+        if all(math.isfinite(v) for v in value) and lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1]:
+            th %= TWO_PI  # wrap_angle on one float: numpy's mod is Python's float %
+            return x, y, 0.0 if th >= TWO_PI else th
     if isinstance(value, str | bytes) or not isinstance(value, Sequence | np.ndarray):
         raise TypeError(f"{name} must be a pose (x, y, heading), got {value!r:.80}")
     if len(value) != 3 or not all(
@@ -181,3 +187,23 @@ def reachable_cells(passable: np.ndarray, r0: int, c0: int) -> np.ndarray:
         return np.zeros_like(passable)
     labels, _ = ndimage.label(passable)  # default structure = 4-connectivity in 2-D
     return labels == labels[r0, c0]
+
+
+def goal_connected(kind: list[int], start: int, rows: int, cols: int) -> bool:
+    """A 4-connected path of non-obstacle cells (``kind`` != 1, row-major) joins the flat cell
+    ``start`` to a goal cell (``kind`` == 2): the component test of ``scipy.ndimage.label``'s
+    default structure, as a search over the few cells."""
+    seen = [False] * len(kind)
+    seen[start] = True
+    stack = [start]
+    while stack:
+        i = stack.pop()
+        if kind[i] == 2:
+            return True
+        r, c = divmod(i, cols)
+        for j, ok in ((i - cols, r > 0), (i + cols, r < rows - 1), (i - 1, c > 0),
+                      (i + 1, c < cols - 1)):
+            if ok and not seen[j] and kind[j] != 1:
+                seen[j] = True
+                stack.append(j)
+    return False

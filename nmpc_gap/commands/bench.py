@@ -1,4 +1,4 @@
-"""``nmpc-gap bench {core, mpc, calibration}``: speed measurements for BENCHMARKS.md."""
+"""``nmpc-gap bench {core, mpc, calibration, env}``: speed measurements for BENCHMARKS.md."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ TARGETS = {  # module with run(*, quick) -> dict and report(dict) -> Markdown
     "core": "nmpc_gap.bench.core",
     "mpc": "nmpc_gap.bench.mpc",
     "calibration": "nmpc_gap.bench.calibration",
+    "env": "nmpc_gap.bench.env",
 }
 
 
