@@ -266,7 +266,7 @@ def build_controller(
     cert = (certificate if isinstance(certificate, CalibrationCertificate)
             else CalibrationCertificate.from_json(certificate, verify_key=verify_key))
     if config is None:
-        config = MPCConfig(**cert.config["mpc"])
+        config = MPCConfig.from_dict(cert.config["mpc"])
     params = {k: v for k, v in cert.config.get("scene_distribution", {}).items() if k != "kind"}
     mpc = PercentileMPC(config=config, scene_distribution=SceneDistribution(**params))
     mpc.attach(cert, verify_key=verify_key)

@@ -92,3 +92,38 @@ def split_batch(
                 info_i[k] = v[i]
         out.append((obs_i, info_i))
     return out
+
+
+def batch_inputs(
+    observation: Mapping[str, Any], info: Mapping[str, Any] | None, size: int
+) -> tuple[list[Any], np.ndarray, list[Any], list[Any]]:
+    """``(scenes, states (B, 3), others, others_velocity)`` of a vector env's batch: what
+    :func:`split_batch` then ``PercentileMPC.planning_state`` give robot by robot (the exact
+    ``info`` state where its mask is set, else the observation; the scene from ``info`` or
+    the robot's masks), gathered per key instead of per robot."""
+    info = {} if info is None else info
+
+    def column(key: str) -> tuple[Any, np.ndarray]:
+        v = info.get(key)
+        if v is None or np.ndim(v) < 1 or len(v) != size:
+            return None, np.zeros(size, dtype=bool)
+        mask = info.get(f"_{key}")
+        return v, np.ones(size, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+
+    try:
+        agent, others = observation["agent"], observation["others"]
+    except (KeyError, TypeError):
+        raise ValueError(NEEDS) from None
+    exact, has = column("agent_state")
+    states = np.array(agent, dtype=float).reshape(size, 3)
+    if has.any():
+        states[has] = np.asarray(exact, dtype=float)[has]
+    o_exact, o_has = column("others_state")
+    other_rows = [o_exact[i] if o_has[i] else others[i] for i in range(size)]
+    sc, sc_has = column("scene")
+    scenes = [sc[i] if sc_has[i] else
+              scene_from_observation({k: v[i] for k, v in observation.items()})
+              for i in range(size)]
+    vel, vel_has = column("others_velocity")
+    vels = [vel[i] if vel_has[i] else None for i in range(size)]
+    return scenes, states, other_rows, vels

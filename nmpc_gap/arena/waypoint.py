@@ -39,35 +39,32 @@ The same problem as a generic :class:`~nmpc_gap.SamplingMPC`: :mod:`.waypoint_sa
 from __future__ import annotations
 
 import functools
-import math
 import os
-from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from nmpc_gap._version import __version__
-from nmpc_gap.arena.distance_field import DistanceField, distance_field
-from nmpc_gap.arena.fallback import fallback_controls, safest_control
-from nmpc_gap.arena.grid import EDGE_TOLERANCE, WORKSPACE_HIGH, WORKSPACE_LOW
-from nmpc_gap.arena.kernel_support import kernel_unsupported
 from nmpc_gap.arena.observations import (
     NEEDS,
+    batch_inputs,
     observation_batch_size,
     scene_from_observation,
-    split_batch,
 )
-from nmpc_gap.arena.scene import Scene, SceneDistribution, barrier
-from nmpc_gap.arena.unicycle import DT, U_HIGH, U_LOW, lyapunov_rollout
-from nmpc_gap.certify._validation import (
-    as_generator,
-    check_nonnegative_float,
-    check_positive_float,
-    check_positive_int,
+from nmpc_gap.arena.scene import Scene, SceneDistribution
+from nmpc_gap.arena.unicycle import U_HIGH, U_LOW
+from nmpc_gap.arena.waypoint_batch import BatchStep
+from nmpc_gap.arena.waypoint_config import PREDICTIONS, MPCConfig
+from nmpc_gap.arena.waypoint_problem import (
+    WaypointProblem,
+    goal_distance2,
+    numba_kernels,
+    unicycle_control,
 )
-from nmpc_gap.certify.percentile import percentile_minimize
-from nmpc_gap.certify.spaces import Annulus
+from nmpc_gap.certify._validation import as_generator, check_costs
+from nmpc_gap.certify.percentile import result_from_costs, select_best
 from nmpc_gap.mpc.certificate import CalibrationCertificate, KeySource, config_hash
 from nmpc_gap.mpc.family import check_attachable
 from nmpc_gap.mpc.solution import MPCSolution
@@ -81,301 +78,6 @@ __all__ = [
     "numba_kernels",
 ]
 
-PREDICTIONS = ("static", "constant_velocity")
-KERNELS = ("auto", "numpy", "numba")
-
-
-@dataclass(frozen=True, eq=False)
-class _Layout:
-    """Per-layout data shared by every MPC step in the same obstacles/goals (cached)."""
-
-    field: DistanceField
-    goal_centres: np.ndarray
-    pad: np.ndarray
-    cell: tuple[float, float]
-    lattice: np.ndarray
-    """``x0, y0, x1, y1, sx, sy`` of ``field``'s lattice, for the numba ``lattice_values``."""
-
-
-@functools.lru_cache(maxsize=256)
-def _layout_cached(obstacles: tuple, goals: tuple, grid_shape: tuple) -> _Layout:
-    scene = Scene(
-        obstacles=obstacles, goals=goals, agent=(0.0, 0.0, 0.0), others=(), grid_shape=grid_shape
-    )
-    centres = np.array([scene.cell_center(r, c) for r, c in goals]).reshape(-1, 2)
-    f = distance_field(scene)
-    lattice = np.array([f.xs[0], f.ys[0], f.xs[-1], f.ys[-1],
-                        (f.xs.size - 1) / (f.xs[-1] - f.xs[0]),
-                        (f.ys.size - 1) / (f.ys[-1] - f.ys[0])])  # fmt: skip
-    return _Layout(f, centres, scene.padded_masks[0], scene.cell_size, lattice)
-
-
-def _layout(scene: Scene) -> _Layout:
-    if not scene.is_grid:  # general geometry: S from the general lattice, goal-region centres
-        f = distance_field(scene)
-        centres = np.array([g.centre for g in scene.goal_regions], dtype=float).reshape(-1, 2)
-        lattice = np.array([f.xs[0], f.ys[0], f.xs[-1], f.ys[-1],
-                            (f.xs.size - 1) / (f.xs[-1] - f.xs[0]),
-                            (f.ys.size - 1) / (f.ys[-1] - f.ys[0])])  # fmt: skip
-        return _Layout(f, centres, scene.padded_masks[0], scene.cell_size, lattice)
-    return _layout_cached(scene.obstacles, scene.goals, scene.grid_shape)
-
-
-@functools.cache
-def numba_kernels() -> tuple[Callable[..., None], Callable[..., None]] | None:
-    """``(feasible_kernel, lattice_values)`` of :mod:`nmpc_gap.arena.numba_kernels`, or None
-    when numba is not installed (compiled on first call, cached on disk by numba)."""
-    try:
-        from nmpc_gap.arena.numba_kernels import feasible_kernel, lattice_values
-    except ImportError:
-        return None
-    return feasible_kernel, lattice_values
-
-
-@dataclass(frozen=True)
-class MPCConfig:
-    """Settings of the percentile waypoint MPC; defaults are the paper's values."""
-
-    n_samples: int = 300
-    """N_p: waypoints sampled per control step (Theorem 1)."""
-
-    horizon: int = 5
-    """Rollout length in steps for constraints (a)-(d)."""
-
-    dt: float = DT
-    """Model time step, seconds (eq. unicycle_model)."""
-
-    r_min: float = 0.05
-    """Inner radius of the waypoint annulus, metres."""
-
-    r_max: float = 0.2
-    """Outer radius of the waypoint annulus, metres."""
-
-    infeasible_cost: float = 100.0
-    """Cost of a waypoint whose rollout violates h >= 0 (eq. NMPC-B)."""
-
-    barrier_margin: float = 0.18
-    """Agent separation margin in the barrier h, metres (eq. robotarium_barrier)."""
-
-    linear_gain: float = 0.8
-    """Gain of the Lyapunov controller's linear velocity."""
-
-    angular_gain: float = 3.0
-    """Gain of the Lyapunov controller's angular velocity."""
-
-    others_prediction: str = "static"
-    """How other agents move during the rollout: "static" (the paper) or "constant_velocity"."""
-
-    fallback_turn_rate: float = 1.0
-    """Angular velocity (rad/s) of the "stop and turn" fallback candidate, the one preferred on
-    ties when no waypoint is feasible (see :mod:`nmpc_gap.arena.fallback`)."""
-
-    def __post_init__(self) -> None:
-        check_positive_int("n_samples", self.n_samples)
-        check_positive_int("horizon", self.horizon)
-        for name in ("dt", "r_max", "infeasible_cost"):
-            check_positive_float(name, getattr(self, name))
-        for name in ("r_min", "barrier_margin", "linear_gain", "angular_gain"):
-            check_nonnegative_float(name, getattr(self, name))
-        if self.r_min > self.r_max:
-            raise ValueError(f"r_min must be <= r_max, got r_min={self.r_min}, r_max={self.r_max}")
-        if self.others_prediction not in PREDICTIONS:
-            raise ValueError(
-                f"others_prediction must be one of {PREDICTIONS}, got {self.others_prediction!r}"
-            )
-        if not (
-            math.isfinite(self.fallback_turn_rate)
-            and abs(self.fallback_turn_rate) <= float(U_HIGH[1])
-        ):
-            raise ValueError(
-                f"fallback_turn_rate must be in [-pi, pi], got {self.fallback_turn_rate!r}"
-            )
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
-def _pose(name: str, value: Any) -> np.ndarray:
-    x = np.asarray(value, dtype=float).reshape(-1)
-    if x.shape != (3,) or not np.all(np.isfinite(x)):
-        raise ValueError(f"{name} must be a finite pose (x, y, heading), got {value!r}")
-    return x
-
-
-def check_positions(name: str, value: Any) -> np.ndarray:
-    """Uncontrolled agents' ``(m, 2)`` positions (C-contiguous) from positions or ``(m, 3)``
-    poses; a ``ValueError`` naming ``name`` unless finite and of one of those shapes."""
-    o = np.asarray(value, dtype=float)
-    if o.ndim == 1 and o.size == 0:
-        o = o.reshape(0, 2)
-    if o.ndim != 2 or o.shape[1] not in (2, 3) or not np.all(np.isfinite(o)):
-        raise ValueError(
-            f"{name} must be finite (m, 2) positions or (m, 3) poses, got shape {o.shape}"
-        )
-    return np.ascontiguousarray(o[:, :2])
-
-
-class WaypointProblem:
-    """One MPC step as a vectorised optimisation problem (eq. NMPC-B).
-
-    Parameters
-    ----------
-    scene : Scene
-        Obstacles and goals (agents' poses in it are ignored; pass the current ones).
-    state : array_like (3,)
-        Current pose ``x_k`` of the controlled robot.
-    others : array_like (m, 2) or (m, 3), optional
-        Current positions (or poses) of the uncontrolled agents; default: the scene's.
-    config : MPCConfig, optional
-    others_velocity : array_like (m, 2), optional
-        Planar velocities for ``others_prediction="constant_velocity"`` (zero if omitted).
-    kernel : {"auto", "numpy", "numba"}
-        Implementation of :meth:`feasible`: the numpy reference, or the optional compiled kernel
-        (same results, ~10x faster); "auto" uses numba when it is installed. The kernel is the
-        built-in model only: a subclass overriding :meth:`rollout`, :meth:`feasible` or
-        :meth:`cost` (or a scene it cannot represent,
-        :func:`~nmpc_gap.arena.kernel_support.kernel_unsupported`) runs numpy under "auto" and
-        is refused under "numba".
-
-    Attributes
-    ----------
-    space : Annulus
-        ``{w : r_min <= ||w - p_k|| <= r_max} ∩ W``, sampled uniformly in area.
-    """
-
-    def __init__(
-        self,
-        scene: Scene,
-        state: Any,
-        others: Any = None,
-        config: MPCConfig | None = None,
-        *,
-        others_velocity: Any = None,
-        kernel: str = "auto",
-    ) -> None:
-        if kernel not in KERNELS:
-            raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
-        self._kernels = None if kernel == "numpy" else numba_kernels()
-        if kernel == "numba" and self._kernels is None:
-            raise ImportError("kernel='numba' needs numba: pip install 'nmpc-gap[fast]'")
-        if not isinstance(scene, Scene):
-            raise TypeError(f"scene must be a Scene, got {type(scene).__name__}")
-        custom = () if self._kernels is None else kernel_unsupported(
-            type(self), WaypointProblem, scene)
-        if custom:
-            if kernel == "numba":
-                raise ValueError(f"kernel='numba' is the compiled form of the built-in waypoint "
-                                 f"problem only, and this one has {', '.join(custom)}: use "
-                                 "kernel='numpy' (or 'auto', which then runs numpy)")
-            self._kernels = None  # never the built-in model in place of the user's parts
-        self.scene = scene
-        self.config = config if config is not None else MPCConfig()
-        self.state = _pose("state", state)
-        self.others = check_positions("others", scene.other_positions if others is None else others)
-        c = self.config
-        m = self.others.shape[0]
-        vel = np.zeros((m, 2))
-        if c.others_prediction == "constant_velocity" and others_velocity is not None:
-            vel = check_positions("others_velocity", others_velocity)
-            if vel.shape != (m, 2):
-                raise ValueError(f"others_velocity must have shape ({m}, 2), got {vel.shape}")
-        steps = c.dt * np.arange(1, c.horizon + 1)
-        self.others_trajectory = self.others + steps[:, None, None] * vel
-        """Predicted other-agent positions at rollout steps 1..H, ``(H, m, 2)``."""
-        # static others need no per-step copy: (m, 2) broadcasts against every rollout step
-        self._others_at = self.others if not vel.any() else self.others_trajectory[:, None]
-        if not scene.in_workspace(self.state[:2]):
-            raise ValueError(f"state must lie in the workspace W, got {self.state.tolist()}")
-        # the pose is in W and the radii are checked by MPCConfig: no re-validation needed
-        self.space = Annulus.unchecked(self.state, c.r_min, c.r_max, scene.workspace_low,
-                                       scene.workspace_high)
-        lay = _layout(scene)
-        self.field = lay.field
-        self._layout = lay
-
-    # ------------------------------------------------------------------ model
-    def rollout(self, waypoints: np.ndarray) -> np.ndarray:
-        """Positions ``p^1..p^H`` of the closed-loop rollout for each waypoint, ``(H, n, 2)``.
-
-        Constraints (a), (b), (d): :func:`~nmpc_gap.arena.unicycle.lyapunov_rollout` from
-        ``x^0 = x_k`` with this configuration's horizon, time step and gains.
-        """
-        c = self.config
-        return lyapunov_rollout(self.state, waypoints, c.horizon, dt=c.dt,
-                                linear_gain=c.linear_gain, angular_gain=c.angular_gain)
-
-    def feasible(self, waypoints: np.ndarray) -> np.ndarray:
-        """``(n,)`` bool: ``w`` is in free space and ``h(x^j) >= 0`` for ``j = 1..H``.
-
-        Constraint (c) along the rollout, plus ``w`` itself outside the static obstacles: ``S``
-        is a shortest-path length and no path starts inside an obstacle, so ``S(w)`` is
-        undefined there and such a waypoint is scored as infeasible. (Scored with the lattice's
-        fill value instead, a robot pressed against a wall chases waypoints inside it and
-        stalls: 80.5 % goal rate over 200 episodes against 98.5 % with this rule.)
-        """
-        W = np.asarray(waypoints, dtype=float)
-        if self._kernels is not None:
-            return self._feasible_compiled(W)
-        P = self.rollout(W)
-        h = barrier(P, self.scene, self._others_at, self.config.barrier_margin)
-        return np.all(h >= 0.0, axis=0) & ~self.scene.in_obstacle(W)
-
-    def _feasible_compiled(self, W: np.ndarray) -> np.ndarray:
-        assert self._kernels is not None
-        c = self.config
-        w, h = self._layout.cell
-        params = np.array([
-            *self.state, c.horizon, c.dt, c.linear_gain, c.angular_gain,
-            float(U_HIGH[0]) * c.dt, float(U_HIGH[1]) * c.dt, c.barrier_margin,
-            *WORKSPACE_LOW, *WORKSPACE_HIGH, w, h, EDGE_TOLERANCE / w, EDGE_TOLERANCE / h,
-        ])  # fmt: skip
-        out = np.empty(W.shape[0], dtype=bool)
-        feasible_kernel, _ = self._kernels
-        feasible_kernel(np.ascontiguousarray(W), params, self.others_trajectory,
-                        self._layout.pad, out)  # fmt: skip
-        return out
-
-    def cost(self, waypoints: np.ndarray) -> np.ndarray:
-        """Augmented cost (eq. NMPC-B): ``S(w)`` if :meth:`feasible`, else ``infeasible_cost``."""
-        W = np.asarray(waypoints, dtype=float)
-        ok = self.feasible(W)
-        if self._kernels is None:
-            return np.where(ok, self.field(W), self.config.infeasible_cost)
-        out = np.empty(W.shape[0])
-        _, lattice_values = self._kernels
-        lattice_values(np.ascontiguousarray(W), ok, self._layout.lattice, self.field.values,
-                       self.config.infeasible_cost, out)  # fmt: skip
-        return out
-
-    def fallback_control(self) -> np.ndarray:
-        """The safest constant control ``(v, omega)`` for when no waypoint is feasible.
-
-        :func:`~nmpc_gap.arena.fallback.safest_control` over
-        :func:`~nmpc_gap.arena.fallback.fallback_controls` with this problem's horizon, time
-        step, barrier margin and predicted other-agent positions :attr:`others_trajectory`.
-        """
-        c = self.config
-        controls = fallback_controls(c.fallback_turn_rate)
-        best, _ = safest_control(self.scene, self.state, self.others_trajectory, controls,
-                                 dt=c.dt, margin=c.barrier_margin)
-        return controls[best].copy()
-
-    def tie_break(self, waypoints: np.ndarray) -> np.ndarray:
-        """Score among exactly tied costs: distance to the nearest goal-cell centre."""
-        d = waypoints[:, None, :] - self._layout.goal_centres[None, :, :]
-        return np.min(np.einsum("nkj,nkj->nk", d, d), axis=1)
-
-    def control(self, waypoint: Any) -> np.ndarray:
-        """``u = U(x_k, w)`` for waypoint ``w``: the rollout's first step (equal to
-        :func:`lyapunov_control` to rounding, tested)."""
-        c = self.config
-        dx = float(waypoint[0]) - self.state[0]
-        dy = float(waypoint[1]) - self.state[1]
-        cos_t, sin_t = math.cos(self.state[2]), math.sin(self.state[2])
-        u = np.array(
-            [(dx * cos_t + dy * sin_t) * c.linear_gain, (dy * cos_t - dx * sin_t) * c.angular_gain]
-        )
-        return np.clip(u, U_LOW, U_HIGH, out=u)
 
 
 @dataclass
@@ -408,12 +110,17 @@ class PercentileMPC:
     kernel: str = "auto"
     """Feasibility implementation, see :class:`WaypointProblem` (not part of the certified
     configuration: both kernels give the same results)."""
+    batch_parallel: bool = False
+    """Spread a batch's robots (:meth:`solve_batch`, ``act`` on a vector env) over numba's
+    threads: the same results; faster on idle cores, slower on a loaded machine, where the
+    batch waits for its slowest thread (off by default; not part of the configuration)."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.config, MPCConfig):
             raise TypeError(f"config must be an MPCConfig, got {type(self.config).__name__}")
         self._rng = as_generator(self.rng)
         self.last_solution: MPCSolution | None = None
+        self._batch = BatchStep(self.config)  # the batched step and its stacked arrays
         if self.certificate is not None:
             self.attach(self.certificate)
 
@@ -458,7 +165,7 @@ class PercentileMPC:
         """Controller configured as the certificate says (checked as :meth:`attach` does;
         ``verify_key``: the signature must verify)."""
         cert = CalibrationCertificate.from_json(path, verify_key=verify_key)
-        cfg = MPCConfig(**cert.config["mpc"])
+        cfg = MPCConfig.from_dict(cert.config["mpc"])
         params = {k: v for k, v in cert.config["scene_distribution"].items() if k != "kind"}
         dist = scene_distribution or SceneDistribution(**params)
         mpc = cls(config=cfg, scene_distribution=dist, rng=rng, kernel=kernel)
@@ -482,21 +189,27 @@ class PercentileMPC:
         *,
         others_velocity: Any = None,
     ) -> MPCSolution:
-        """Pick a waypoint by percentile optimisation and return the control to apply."""
+        """Pick a waypoint by percentile optimisation and return the control to apply.
+
+        The step is :func:`~nmpc_gap.certify.percentile.percentile_minimize` of
+        :meth:`WaypointProblem.cost` over its annulus, written out (draw and cost in
+        :meth:`WaypointProblem.sample_costs`, one compiled call with numba; then the core's
+        :func:`~nmpc_gap.certify._validation.check_costs` and
+        :func:`~nmpc_gap.certify.percentile.result_from_costs`): the same samples and answer.
+        """
         prob = self.problem(state, scene, others, others_velocity=others_velocity)
         g = self._rng if rng is None else as_generator(rng)
-        res = percentile_minimize(
-            prob.cost, prob.space, self.config.n_samples, rng=g, tie_break=prob.tie_break
-        )
+        n = self.config.n_samples
+        W, costs = prob.sample_costs(n, g)
+        res = result_from_costs(W, check_costs(costs, n), prob.tie_break)
         feasible = res.cost < self.config.infeasible_cost
         if feasible:
             waypoint = res.x
             control = prob.control(waypoint)
         else:
             waypoint = prob.state[:2].copy()
-            control = prob.fallback_control()
-        sol = MPCSolution.of_step(waypoint, np.clip(control, U_LOW, U_HIGH), float(res.cost),
-                                  bool(feasible), res, self.certificate)
+            control = np.clip(prob.fallback_control(), U_LOW, U_HIGH)
+        sol = MPCSolution.of_step(waypoint, control, res.cost, feasible, res, self.certificate)
         self.last_solution = sol
         return sol
 
@@ -528,15 +241,98 @@ class PercentileMPC:
         controls, one robot after the other.
         """
         size = observation_batch_size(observation)
-        if size is not None:
-            out = np.empty((size, 2))
-            for i, (obs_i, info_i) in enumerate(split_batch(observation, info, size)):
-                out[i] = self.act(obs_i, info_i)
-            return out
+        if size is None:
+            scene, state, others, vel = self._plan_inputs(observation, info)
+            return self.solve(state, scene, others, others_velocity=vel).control
+        scenes, states, others, vels = batch_inputs(observation, info, size)
+        return self._step_batch(states, scenes, others, vels, self._rng)[0]
+
+    def _plan_inputs(self, observation: dict[str, Any], info: dict[str, Any] | None
+                     ) -> tuple[Scene, Any, Any, Any]:
+        """``(scene, state, others, others_velocity)`` of one robot's observation and info."""
         info = {} if info is None else info
         scene = info.get("scene")
         if scene is None:
             scene = scene_from_observation(observation)
         state, others = self.planning_state(observation, info)
-        vel = info.get("others_velocity")
-        return self.solve(state, scene, others, others_velocity=vel).control
+        return scene, state, others, info.get("others_velocity")
+
+    def solve_batch(
+        self,
+        states: Any,
+        scenes: Scene | Sequence[Scene],
+        others: Sequence[Any] | None = None,
+        rng: int | np.random.Generator | None = None,
+        *,
+        others_velocity: Sequence[Any] | None = None,
+    ) -> list[MPCSolution]:
+        """One step for ``B`` robots: ``[solve(states[i], scenes[i], others[i], ...)]``.
+
+        The answers are those of ``B`` calls of :meth:`solve` in order with one generator (the
+        same draws, tested); with the numba kernel the per-robot set-up is done once for the
+        batch. ``scenes`` is one scene for every robot or one per robot; ``others`` /
+        ``others_velocity`` one entry per robot (None: the scene's others, at rest).
+        ``last_solution`` becomes the last robot's.
+        """
+        X = np.asarray(states, dtype=float)
+        if X.ndim != 2 or X.shape[1] != 3:
+            raise ValueError(f"states must be a (B, 3) batch of poses, got shape {X.shape}")
+        size = X.shape[0]
+        scene_list = [scenes] * size if isinstance(scenes, Scene) else list(scenes)
+        lists = {"scenes": scene_list,
+                 "others": [None] * size if others is None else list(others),
+                 "others_velocity": [None] * size if others_velocity is None
+                 else list(others_velocity)}
+        for name, value in lists.items():
+            if len(value) != size:
+                raise ValueError(f"{name} must have one entry per robot ({size}), got "
+                                 f"{len(value)}")
+        g = self._rng if rng is None else as_generator(rng)
+        sols = self._step_batch(X, scene_list, lists["others"], lists["others_velocity"], g,
+                                solutions=True)[1]
+        if sols:
+            self.last_solution = sols[-1]
+        return sols
+
+    def _step_batch(self, X: np.ndarray, scenes: list, others: list, vels: list,
+                    g: np.random.Generator, *, solutions: bool = False
+                    ) -> tuple[np.ndarray, list[MPCSolution]]:
+        """Controls ``(B, 2)`` (and, with ``solutions``, the records) of a batch of robots:
+        :class:`~nmpc_gap.arena.waypoint_batch.BatchStep` where it applies, else robot by
+        robot; either way the answers of single steps in order."""
+        size, n, c = X.shape[0], self.config.n_samples, self.config
+        fast = self.kernel != "numpy" and type(self).problem is PercentileMPC.problem
+        layouts = self._batch.layouts(scenes) if fast and size else None
+        probs: list[WaypointProblem | None] = [None] * size
+        if layouts is not None:
+            W, costs = self._batch.run(X, scenes, others, vels, g, layouts,
+                                       parallel=self.batch_parallel)
+            ties = [functools.partial(goal_distance2, lay.goal_centres) for lay in layouts]
+        else:
+            probs = [self.problem(X[i], scenes[i], others[i], others_velocity=vels[i])
+                     for i in range(size)]
+            W, costs = np.empty((size, n, 2)), np.empty((size, n))
+            for k, pk in enumerate(probs):
+                W[k], costs[k] = pk.sample_costs(n, g)
+            ties = [pk.tie_break for pk in probs]
+        check_costs(costs.reshape(-1), size * n)
+        best = costs.argmin(axis=1)  # result_from_costs row by row, ties vectorised
+        lowest = costs[np.arange(size), best]
+        for k in np.flatnonzero(np.count_nonzero(costs == lowest[:, None], axis=1) > 1):
+            best[k] = select_best(costs[k], W[k], ties[k])
+        controls = np.empty((size, 2))
+        sols = []
+        for k in range(size):
+            feasible = bool(lowest[k] < c.infeasible_cost)
+            if feasible:
+                controls[k] = unicycle_control(c, X[k], W[k, best[k]])
+            else:
+                pk = probs[k] or self.problem(X[k], scenes[k], others[k],
+                                              others_velocity=vels[k])
+                controls[k] = np.clip(pk.fallback_control(), U_LOW, U_HIGH)
+            if solutions:
+                res = result_from_costs(W[k], costs[k], ties[k])
+                waypoint = res.x if feasible else X[k, :2].copy()
+                sols.append(MPCSolution.of_step(waypoint, controls[k].copy(), res.cost, feasible,
+                                                res, self.certificate))
+        return controls, sols

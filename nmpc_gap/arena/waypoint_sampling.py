@@ -7,7 +7,9 @@
 - ``policy`` = the Lyapunov controller :func:`~nmpc_gap.arena.unicycle.lyapunov_control`,
   ``dynamics`` = :func:`~nmpc_gap.arena.unicycle.unicycle_step`;
 - ``constraints`` = the barrier :func:`~nmpc_gap.arena.scene.barrier` ``h >= 0`` at steps
-  ``1..H`` against the others' predicted positions, and ``w`` outside the static obstacles;
+  ``1..H`` against the others' predicted positions, ``w`` outside the static obstacles and,
+  with ``config.line_of_sight`` (the default), the segment from the robot to ``w`` clear of them
+  (:func:`~nmpc_gap.arena.visibility.sight_blocked`);
 - ``cost`` = ``S(w)`` (:func:`~nmpc_gap.arena.distance_field.distance_field`), ties broken toward
   the nearest goal-cell centre, fallback = the preset's safest constant control.
 
@@ -37,7 +39,9 @@ from nmpc_gap.arena.distance_field import distance_field
 from nmpc_gap.arena.fallback import fallback_controls, safest_control
 from nmpc_gap.arena.scene import Scene, barrier
 from nmpc_gap.arena.unicycle import U_HIGH, U_LOW
-from nmpc_gap.arena.waypoint import MPCConfig, check_positions
+from nmpc_gap.arena.visibility import sight_blocked
+from nmpc_gap.arena.waypoint_config import MPCConfig
+from nmpc_gap.arena.waypoint_problem import check_positions
 from nmpc_gap.certify.spaces import Annulus
 from nmpc_gap.mpc.sampling import SamplingMPC
 
@@ -186,6 +190,12 @@ def waypoint_parts(scene: Scene, config: MPCConfig | None = None, *,
         """``(n,)``: 0 where the waypoint is outside the static obstacles, else -1."""
         return np.where(scene.in_obstacle(Z), -1.0, 0.0)
 
+    def visible(traj: np.ndarray, Z: np.ndarray) -> np.ndarray:
+        """``(n,)``: 0 where the segment from the robot to the waypoint enters no obstacle."""
+        if Z.shape[0] == 0:
+            return np.zeros(0)
+        return np.where(sight_blocked(scene, traj[0, 0, :2], Z), -1.0, 0.0)
+
     def cost(traj: np.ndarray, Z: np.ndarray) -> np.ndarray:
         return field(Z)
 
@@ -201,7 +211,8 @@ def waypoint_parts(scene: Scene, config: MPCConfig | None = None, *,
 
     return {
         "dynamics": dynamics, "cost": cost, "space": space, "horizon": c.horizon,
-        "constraints": (safe, free), "policy": policy, "n_samples": c.n_samples,
+        "constraints": (safe, free, visible) if c.line_of_sight else (safe, free),
+        "policy": policy, "n_samples": c.n_samples,
         "infeasible_cost": c.infeasible_cost, "nx": 3, "nu": 2,
         "params": {"others": default_others}, "fallback": fallback, "tie_break": tie_break,
         "identity": {"preset": "nmpc_gap.arena.waypoint", "mpc": c.to_dict()},

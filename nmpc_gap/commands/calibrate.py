@@ -35,8 +35,9 @@ import time
 from collections.abc import Iterator
 from concurrent.futures import Executor
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
+from nmpc_gap.commands.checks import add_problem_arg
 from nmpc_gap.commands.family_arg import add_family_arg, family_from_args, reference_from_args
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
@@ -134,6 +135,19 @@ def check_arguments(args: argparse.Namespace) -> RankChoice:
     return choice
 
 
+def problem_options(args: argparse.Namespace, family: Any) -> dict[str, Any]:
+    """``config=`` for ``--problem paper`` (the arena only; the default needs none)."""
+    from nmpc_gap.arena.waypoint import MPCConfig
+    from nmpc_gap.commands.checks import problem_line_of_sight
+
+    if problem_line_of_sight(args):
+        return {}
+    if family is not None:
+        raise ValueError("--problem paper is the arena's waypoint problem; a --family "
+                         "defines its own")
+    return {"config": MPCConfig(line_of_sight=False)}
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "calibrate",
@@ -173,6 +187,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sign-key", type=Path, default=None, metavar="FILE",
                    help="sign each certificate: an Ed25519 PEM private key (openssl genpkey "
                    "-algorithm ed25519) or an HMAC-SHA256 key file (raw bytes or hex)")
+    add_problem_arg(p)
     add_family_arg(p)
     add_execution_args(p)
     p.set_defaults(func=run)
@@ -211,6 +226,7 @@ def run(args: argparse.Namespace) -> int:
                 progress=not args.no_progress,
                 reference=reference_from_args(args, family),
                 family=family,
+                **problem_options(args, family),
                 dense_check=args.dense_check,
                 batch_size=args.batch_size,
             )

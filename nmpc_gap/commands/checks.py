@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 __all__ = [
     "output_dir",
@@ -95,3 +96,20 @@ def check_samples_fit(flag: str, n_samples: int, horizon: int, *,
                          f"step, more than {share:.0%} of this machine's "
                          f"{total / 2**30:.3g} GiB; use at most {most}")
     return int(n_samples)
+
+
+PROBLEMS = ("line-of-sight", "paper")
+"""``--problem``: the package's waypoint problem (the line-of-sight rule) or the paper's."""
+
+
+def add_problem_arg(p: Any) -> None:
+    """``--problem {line-of-sight, paper}`` for the commands that build the waypoint MPC."""
+    p.add_argument("--problem", choices=PROBLEMS, default="line-of-sight",
+                   help="the waypoint problem: 'line-of-sight' (default; a waypoint counts as "
+                   "feasible only if the straight segment to it is clear of obstacles) or "
+                   "'paper' (eq. NMPC-B as published)")
+
+
+def problem_line_of_sight(args: Any) -> bool:
+    """``MPCConfig.line_of_sight`` for the parsed ``--problem``."""
+    return (getattr(args, "problem", None) or "line-of-sight") == "line-of-sight"

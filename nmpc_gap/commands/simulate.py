@@ -14,6 +14,8 @@ import json
 import pathlib
 import sys
 
+from nmpc_gap.commands.checks import PROBLEMS
+
 
 def _int_at_least(minimum: int):
     """argparse type: an integer >= ``minimum``, with an error naming the value."""
@@ -73,6 +75,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="animate every K-th step (default: 3)")
     p.add_argument("--gif-max-frames", type=_positive_int, default=300, metavar="F",
                    help="at most F frames; K grows to fit (default: 300)")
+    p.add_argument("--problem", choices=PROBLEMS, default=None,
+                   help="the waypoint problem: 'line-of-sight' (default) or 'paper' (eq. NMPC-B "
+                   "as published); with --certificate, the certificate's")
     p.add_argument("--no-progress", dest="progress", action="store_false",
                    help="do not show the progress bar")
     p.set_defaults(func=run)
@@ -82,7 +87,12 @@ def run(args: argparse.Namespace) -> int:
     import dataclasses
 
     from nmpc_gap.arena.waypoint import MPCConfig
-    from nmpc_gap.commands.checks import check_samples_fit, input_file, output_file
+    from nmpc_gap.commands.checks import (
+        check_samples_fit,
+        input_file,
+        output_file,
+        problem_line_of_sight,
+    )
     from nmpc_gap.envs.simulation import (
         build_controller,
         episode_seeds,
@@ -113,12 +123,19 @@ def run(args: argparse.Namespace) -> int:
 
         # every check of nmpc_gap.mpc.certificate (recomputed fields, gaps.npz, digest, key)
         cert = CalibrationCertificate.from_json(args.certificate, verify_key=args.verify_key)
+    line_of_sight = problem_line_of_sight(args)
+    if cert is not None and args.problem is not None and \
+            MPCConfig.from_dict(cert.config["mpc"]).line_of_sight != line_of_sight:
+        raise ValueError(f"--problem {args.problem} differs from the certificate's problem; "
+                         "leave --problem out to use the certificate's")
     if args.samples is not None:
         if cert is not None:
-            config = dataclasses.replace(MPCConfig(**cert.config["mpc"]),
+            config = dataclasses.replace(MPCConfig.from_dict(cert.config["mpc"]),
                                          n_samples=args.samples)
         else:
-            config = MPCConfig(n_samples=args.samples)
+            config = MPCConfig(n_samples=args.samples, line_of_sight=line_of_sight)
+    elif cert is None and not line_of_sight:
+        config = MPCConfig(line_of_sight=False)
     mpc = build_controller(config, cert, env_kwargs, verify_key=args.verify_key)
     summary = simulate(args.episodes, args.seed, mpc=mpc, env_kwargs=env_kwargs,
                        max_steps=args.max_steps, progress=args.progress)

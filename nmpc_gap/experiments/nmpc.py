@@ -13,6 +13,10 @@ confidence 0.99 with the largest rank ``k`` that still reaches it (``k = 34``: t
 gap instead of the maximum, :func:`~nmpc_gap.calibration.ranks.choose_rank`), checked against
 the same validation gaps (they depend on the controller and the seed only).
 
+Both are certified on the paper's problem (``MPCConfig(line_of_sight=False)``), not on the
+package's default line-of-sight rule: this target reproduces the paper. The default's tight
+certificate is the ``nmpc-gap calibrate --confidence 0.99`` command of REPRODUCTION.md.
+
 ``--quick`` runs the same pipeline on 40 calibration and 200 validation environments (tight: 60
 at confidence 0.1, rank 2); with ``R = 40`` the certificate's confidence is only
 ``1 - 0.99**40 = 0.33``, so the quick run is a smoke test of the pipeline, not of the theorem.
@@ -57,6 +61,9 @@ class NMPCConfig:
     """Confidence the tight calibration's rank must reach."""
     workers: int = max(1, min(2, os.cpu_count() or 1))
     """Process-pool workers for calibration and validation."""
+    line_of_sight: bool = False
+    """The waypoint problem: False is the paper's (eq. NMPC-B), reproduced here; True the
+    package's default line-of-sight rule (``MPCConfig.line_of_sight``)."""
 
     @classmethod
     def quick(cls) -> NMPCConfig:
@@ -69,6 +76,7 @@ def run(
     out_dir: pathlib.Path, *, quick: bool = False, seed: int = 0, progress: bool = True
 ) -> dict[str, Any]:
     """Reproduce Fig. mpc_gap_info; write ``nmpc.md/.json/.png`` and the certificates."""
+    from nmpc_gap.arena.waypoint import MPCConfig
     from nmpc_gap.calibration import plot_validation, run_calibration, validate_many
 
     job, config = report.Job.start(out_dir, TARGET, NMPCConfig, quick=quick, seed=seed)
@@ -78,6 +86,7 @@ def run(
         list(config.n_samples),
         config.epsilon,
         seed=seed,
+        config=MPCConfig(line_of_sight=config.line_of_sight),
         workers=config.workers,
         progress=progress,
     ).certificates
@@ -94,6 +103,7 @@ def run(
             config.epsilon,
             confidence=config.tight_confidence,
             seed=seed,
+            config=MPCConfig(line_of_sight=config.line_of_sight),
             workers=config.workers,
             progress=progress,
         ).certificates

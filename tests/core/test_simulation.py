@@ -79,11 +79,19 @@ def test_determinism_and_order_independence(summary3):
                                                           for r in summary3.results]
 
 
-def test_episodes_without_fallback_are_unchanged(summary3):
-    # step counts of seed 0's first episodes, identical before and after issue 14 (new fallback,
-    # planning from the exact state): none of them falls back
-    assert [(r.steps, r.termination, r.fallbacks) for r in summary3.results] == [
+def test_episodes_without_fallback_are_unchanged():
+    # step counts of seed 0's first episodes of the paper's problem, identical before and after
+    # issue 14 (new fallback, planning from the exact state) and issue 16 (the faster step):
+    # none of them falls back
+    paper = simulate(3, seed=0, progress=False, config=MPCConfig(line_of_sight=False))
+    assert [(r.steps, r.termination, r.fallbacks) for r in paper.results] == [
         (453, "goal", 0), (403, "goal", 0), (107, "goal", 0)]
+
+
+def test_line_of_sight_default_changes_only_what_it_should(summary3):
+    # the default (line-of-sight rule) drives the same three episodes to the goal
+    assert [(r.termination, r.fallbacks) for r in summary3.results] == [("goal", 0)] * 3
+    assert [r.steps for r in summary3.results] != [453, 403, 107]  # the rule is active
 
 
 def test_episode_does_not_depend_on_controller_rng():

@@ -123,8 +123,11 @@ def test_generic_arena_mpc_refuses_a_pose_outside_w_and_bad_others():
         waypoint_sampling_mpc("corridor")
 
 
-def test_default_preset_configuration_and_hash_are_unchanged():
-    cfg = PercentileMPC().configuration()
+def test_paper_preset_configuration_and_hash_are_unchanged():
+    """The paper's problem keeps 0.1's configuration and hash (its certificates still attach);
+    the default adds the line-of-sight rule, so it has its own hash."""
+    paper = PercentileMPC(MPCConfig(line_of_sight=False))
+    cfg = paper.configuration()
     assert cfg == {
         "mpc": {"n_samples": 300, "horizon": 5, "dt": 0.033, "r_min": 0.05, "r_max": 0.2,
                 "infeasible_cost": 100.0, "barrier_margin": 0.18, "linear_gain": 0.8,
@@ -134,10 +137,17 @@ def test_default_preset_configuration_and_hash_are_unchanged():
                                "max_tries": 10000, "min_separation": 0.0},
         "package_version": __version__,
     }
-    assert PercentileMPC().config_hash() == config_hash(cfg)
+    assert paper.config_hash() == config_hash(cfg)
     if __version__ == "0.1.0":  # the hash existing certificates of 0.1.0 carry
-        assert PercentileMPC().config_hash() == (
+        assert paper.config_hash() == (
             "cc9e622726e9134e9aff96337f8adcc158850ce77d0db31b6338fe86b8a8e430")
+    default = PercentileMPC().configuration()
+    assert default["mpc"] == {**cfg["mpc"], "line_of_sight": True}
+    assert PercentileMPC().config_hash() != paper.config_hash()
+    for c in (MPCConfig(), MPCConfig(line_of_sight=False)):  # to_dict / from_dict round trip
+        assert MPCConfig.from_dict(c.to_dict()) == c
+    with pytest.raises(TypeError, match="line_of_sight must be True or False, got 'yes'"):
+        MPCConfig(line_of_sight="yes")
 
 
 def test_waypoint_sampling_doctests():
