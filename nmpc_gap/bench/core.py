@@ -4,19 +4,24 @@ A trial is: draw N_p = 300 uniform samples, evaluate, take the best (Theorem 1),
 best-10 % subset, draw N_v = 300 more, evaluate, bound the gap (Theorem 2). Single-call: one
 :func:`~nmpc_gap.certified_minimize` (one draw of the 600 decisions); the same trial as two
 calls, ``percentile_minimize`` then ``bound_gap``, is timed beside it. Batched: 100 trials per
-``percentile_minimize_batch`` / ``bound_gap_batch`` pair. The floor is the two
-cost evaluations themselves, so the figure of merit is the ratio of a trial's time to the time of
-its own N_p + N_v cost evaluations (target <= 1.5x single-call, <= 1.2x batched).
+``percentile_minimize_batch`` / ``bound_gap_batch`` pair.
 
-*Its own* evaluations run on samples just drawn, so the floor is measured that way: the median
-time of "draw N_p and N_v samples and evaluate both" minus the median time of "draw them", in
-interleaved blocks. A second reading times the evaluations inside the trial itself (the cost
-wrapped in a timer: per trial, the time in its two cost calls against the rest); evaluations
-there run slower than in isolation (the trial's own work cools the caches), so that ratio is
-the lower of the two. (Evaluating one fixed array over and over is not the same work: on this
-machine numpy's vectorised ``cos`` runs about 30 % faster on 300 points it has just seen, and a
-fixed 30 000-point batch stays in cache where fresh ones do not; those figures are reported too,
-as ``*_fixed_evals_ms``, and would understate or overstate the floor.)
+The floor is the work a trial cannot avoid: drawing its own decisions and evaluating the cost on
+them, on samples just drawn. The figure of merit (issue 16) is the median time of a trial over
+the median time of that floor, "draw the trial's samples, as the trial draws them, and evaluate
+the cost on them as the trial does" (single call: one draw of N_p + N_v and the two halves
+evaluated; two calls and batched: a draw of N_p and one of N_v, each evaluated), timed in
+blocks interleaved with the trials in the same run: target <= 1.25x single-call, <= 1.1x
+batched. The older, stricter reading is reported beside it: the evaluations alone (floor minus
+the median time of the draws), against which the trial's own draw counts as overhead.
+
+A third reading times the evaluations inside the trial itself (the cost wrapped in a timer: per
+trial, the time in its two cost calls against the rest, which includes the trial's draw and the
+wrapper's clock calls). (Evaluating one fixed array over and over is
+not the same work: on this machine numpy's vectorised ``cos`` runs about 30 % faster on 300
+points it has just seen, and a fixed 30 000-point batch stays in cache where fresh ones do not;
+those figures are reported too, as ``*_fixed_evals_ms``, and would understate or overstate the
+floor.)
 """
 
 from __future__ import annotations
@@ -33,6 +38,10 @@ from nmpc_gap.experiments.functions import get_benchmark
 from nmpc_gap.reporting import markdown_table
 
 PAPER_MS_PER_TRIAL = 5.18
+SINGLE_TARGET = 1.25
+"""Issue 16: a single-call trial <= 1.25x its own draw and evaluations."""
+BATCHED_TARGET = 1.1
+"""Issue 16: a batched trial <= 1.1x its own draws and evaluations."""
 
 
 def _interleaved(fns: dict[str, Any], repeats: int, blocks: int = 10,
@@ -51,7 +60,7 @@ def _mode(cost: Any, space: Any, n_p: int, n_v: int, trials: int, repeats: int,
     x1 = space.sample(n_p * trials, g)
     x2 = space.sample(n_v * trials, g)
 
-    def draw_and_evaluate() -> None:
+    def draw_and_evaluate() -> None:  # as the two calls and the batched pair draw
         cost(space.sample(n_p * trials, g))
         cost(space.sample(n_v * trials, g))
 
@@ -72,7 +81,16 @@ def _mode(cost: Any, space: Any, n_p: int, n_v: int, trials: int, repeats: int,
             r = percentile_minimize(cost, space, n_p, rng=g)
             bound_gap(cost, space, r, n_v, rng=g)
 
-        fns.update(trial=one_call, two_calls=two_calls)
+        def draw_once_and_evaluate() -> None:  # as certified_minimize draws: once
+            x = space.sample(n_p + n_v, g)
+            cost(x[:n_p])
+            cost(x[n_p:])
+
+        def draw_once() -> None:
+            space.sample(n_p + n_v, g)
+
+        fns.update(trial=one_call, two_calls=two_calls, floor=draw_once_and_evaluate,
+                   floor_draw=draw_once)
     else:
         def trial() -> None:
             b = percentile_minimize_batch(cost, space, n_p, trials, rng=g)
@@ -81,13 +99,18 @@ def _mode(cost: Any, space: Any, n_p: int, n_v: int, trials: int, repeats: int,
         fns.update(trial=trial)
     fns.update(draw_and_evaluate=draw_and_evaluate, draw=draw, fixed=fixed)
     t = _interleaved(fns, repeats, warmup=warmup)
+    floor = t.get("floor", t["draw_and_evaluate"])
+    draw_t = t.get("floor_draw", t["draw"])
     out = {
         "trial": t["trial"] / trials,
-        "evals": (t["draw_and_evaluate"] - t["draw"]) / trials,
+        "floor": floor / trials,
+        "draw": draw_t / trials,
+        "evals": (floor - draw_t) / trials,
         "fixed": t["fixed"] / trials,
     }
     if "two_calls" in t:
         out["two_calls"] = t["two_calls"]
+        out["two_calls_floor"] = t["draw_and_evaluate"]
     return out
 
 
@@ -149,6 +172,9 @@ def run(
         "n_v": n_v,
         "subset": "best 10 %",
         "single_trial_ms": single["trial"] * 1e3,
+        "single_floor_ms": single["floor"] * 1e3,
+        "single_draw_ms": single["draw"] * 1e3,
+        "single_floor_ratio": single["trial"] / single["floor"],
         "single_evals_ms": single["evals"] * 1e3,
         "single_ratio": single["trial"] / single["evals"],
         "single_fixed_evals_ms": single["fixed"] * 1e3,
@@ -157,12 +183,18 @@ def run(
         "in_situ_library_ms": situ["outside"] * 1e3,
         "in_situ_ratio": situ["trial"] / situ["inside"],
         "two_calls_trial_ms": single["two_calls"] * 1e3,
+        "two_calls_floor_ms": single["two_calls_floor"] * 1e3,
+        "two_calls_floor_ratio": single["two_calls"] / single["two_calls_floor"],
         "two_calls_ratio": single["two_calls"] / single["evals"],
         "batched_trial_ms": batched["trial"] * 1e3,
+        "batched_floor_ms": batched["floor"] * 1e3,
+        "batched_draw_ms": batched["draw"] * 1e3,
+        "batched_floor_ratio": batched["trial"] / batched["floor"],
         "batched_evals_ms": batched["evals"] * 1e3,
         "batched_ratio": batched["trial"] / batched["evals"],
         "batched_fixed_evals_ms": batched["fixed"] * 1e3,
         "batch_trials": batch_trials,
+        "targets": {"single_floor_ratio": SINGLE_TARGET, "batched_floor_ratio": BATCHED_TARGET},
         "paper_ms": PAPER_MS_PER_TRIAL,
         "speedup_single_vs_paper": PAPER_MS_PER_TRIAL / (single["trial"] * 1e3),
         "speedup_batched_vs_paper": PAPER_MS_PER_TRIAL / (batched["trial"] * 1e3),
@@ -170,60 +202,85 @@ def run(
     }
 
 
+def _us(ms: float | None) -> str:
+    return "" if ms is None else f"{ms * 1e3:.1f} us"
+
+
+def _x(ratio: float | None) -> str:
+    return "" if ratio is None else f"{ratio:.2f}x"
+
+
 def report(res: dict[str, Any]) -> str:
     """Markdown summary of :func:`run`."""
+    targets = res.get("targets", {})
+
+    def target(key: str) -> str:
+        return f"<= {targets[key]}x" if key in targets else ""
+
     rows = [
         [
             "single call (`certified_minimize`)",
-            f"{res['single_trial_ms'] * 1e3:.1f} us",
-            f"{res['single_evals_ms'] * 1e3:.1f} us",
-            f"{res['single_ratio']:.2f}x",
-            "<= 1.5x",
+            _us(res["single_trial_ms"]),
+            _us(res.get("single_floor_ms")),
+            _x(res.get("single_floor_ratio")),
+            target("single_floor_ratio"),
+            _us(res["single_evals_ms"]),
+            _x(res["single_ratio"]),
             f"{res['speedup_single_vs_paper']:.0f}x",
         ],
         *([[
             "single call, evaluations timed inside the trial",
-            f"{res['in_situ_trial_ms'] * 1e3:.1f} us",
-            f"{res['in_situ_evals_ms'] * 1e3:.1f} us (in the trial)",
-            f"{res['in_situ_ratio']:.2f}x",
-            "<= 1.5x",
+            _us(res["in_situ_trial_ms"]),
+            "",
+            "",
+            "",
+            f"{_us(res['in_situ_evals_ms'])} (in the trial)",
+            _x(res["in_situ_ratio"]),
             "",
         ]] if "in_situ_trial_ms" in res else []),
         *([[
             "two calls (`percentile_minimize` + `bound_gap`)",
-            f"{res['two_calls_trial_ms'] * 1e3:.1f} us",
-            f"{res['single_evals_ms'] * 1e3:.1f} us",
-            f"{res['two_calls_ratio']:.2f}x",
+            _us(res["two_calls_trial_ms"]),
+            _us(res.get("two_calls_floor_ms")),
+            _x(res.get("two_calls_floor_ratio")),
             "",
+            _us(res["single_evals_ms"]),
+            _x(res["two_calls_ratio"]),
             f"{res['paper_ms'] / res['two_calls_trial_ms']:.0f}x",
         ]] if "two_calls_trial_ms" in res else []),
         [
             f"batched ({res['batch_trials']} trials/call)",
-            f"{res['batched_trial_ms'] * 1e3:.1f} us",
-            f"{res['batched_evals_ms'] * 1e3:.1f} us",
-            f"{res['batched_ratio']:.2f}x",
-            "<= 1.2x",
+            _us(res["batched_trial_ms"]),
+            _us(res.get("batched_floor_ms")),
+            _x(res.get("batched_floor_ratio")),
+            target("batched_floor_ratio"),
+            _us(res["batched_evals_ms"]),
+            _x(res["batched_ratio"]),
             f"{res['speedup_batched_vs_paper']:.0f}x",
         ],
     ]
     m = res["machine"]
     rep = (
-        "\n\nThe floor is the trial's own two evaluations, on samples just drawn (time of "
-        "drawing and evaluating minus time of drawing). The same evaluations on one fixed pair "
-        f"of arrays take {res['single_fixed_evals_ms'] * 1e3:.1f} us single and "
-        f"{res['batched_fixed_evals_ms'] * 1e3:.1f} us per trial batched."
+        "\n\nThe floor is the trial's own draw and two evaluations, on samples just drawn "
+        "(a single call draws its N_p + N_v decisions at once, the two calls and the batched "
+        "pair draw N_p and N_v apart); the evaluations alone are that floor minus the time of "
+        "the draws, so the trial's draw counts against it there. The same evaluations on one "
+        f"fixed pair of arrays take {_us(res['single_fixed_evals_ms'])} single and "
+        f"{_us(res['batched_fixed_evals_ms'])} per trial batched."
         if "single_fixed_evals_ms" in res else ""
     )
     return (
         "One trial of the benchmark-table procedure, 2-D Rastrigin, N_p = N_v = 300, best-10 % "
-        "subset (medians).\n\n"
+        "subset (medians of interleaved blocks in one run).\n\n"
         + markdown_table(
             [
                 "mode",
                 "trial",
-                "its 2 cost evaluations",
+                "its draw + 2 cost evaluations",
                 "ratio",
                 "target",
+                "its 2 evaluations alone",
+                "ratio",
                 "speed-up vs paper's 5.18 ms",
             ],
             rows,

@@ -39,12 +39,11 @@ from nmpc_gap.certify.percentile import (
 from nmpc_gap.certify.records import (
     NOT_SERIALISED,
     SerializableCertificate,
-    field_defaults,
-    trusted,
 )
 from nmpc_gap.certify.sample_size import confidence_unchecked
 from nmpc_gap.certify.spaces import Space, check_space
 from nmpc_gap.certify.subsets import (
+    SUBSET_RULES,
     check_gap,
     check_subset,
     max_variance,
@@ -66,6 +65,8 @@ __all__ = [
 
 _MIN = np.minimum.reduce  # the ufunc reductions: ~3x less call overhead than np.min / np.max
 _MAX = np.maximum.reduce
+_new = object.__new__
+_GENERATOR = np.random.Generator
 
 
 def _checked_extremes(raw: Any, n: int, nan_policy: str) -> tuple[np.ndarray, float, float]:
@@ -204,15 +205,19 @@ class GapBatch:
 def _certificate(bound: float, epsilon: float, n_v: int, d: np.ndarray, subset_rule: str,
                  subset: float, result: PercentileResult, samples: np.ndarray,
                  values: np.ndarray, extra: dict[str, Any] | None = None) -> GapCertificate:
-    """The :class:`GapCertificate` of validated parts (hot path: no dataclass ``__init__``)."""
-    return trusted(
-        GapCertificate,
-        _GAP_DEFAULTS,
+    """The :class:`GapCertificate` of validated parts (hot path: no dataclass ``__init__``).
+
+    Every field is set, in field order, by one dict update (what ``GapCertificate(...)`` would
+    store, without its per-field ``object.__setattr__``); ``extra`` overrides the fairness
+    fields.
+    """
+    cert = _new(GapCertificate)
+    cert.__dict__.update(
         bound=bound,
         epsilon=epsilon,
         confidence=confidence_unchecked(n_v, epsilon),
         n_samples=n_v,
-        subset_size=int(d.shape[0]),
+        subset_size=d.shape[0],
         subset_rule=subset_rule,
         subset_fraction=subset,
         solution_cost=result.cost,
@@ -220,12 +225,33 @@ def _certificate(bound: float, epsilon: float, n_v: int, d: np.ndarray, subset_r
         samples=samples,
         values=values,
         subset_values=d,
-        **(extra or {}),
+        p_hat=None,
+        p_lower=None,
+        p_confidence=None,
+        reference_value=None,
+        fairness_samples=None,
     )
+    if extra:
+        cert.__dict__.update(extra)
+    return cert
+
+
+def _plain_args(subset: Any, subset_rule: Any, epsilon: Any, n_samples: Any,
+                nan_policy: Any) -> bool:
+    """Whether :func:`_check_common` would return its arguments unchanged (the usual call).
+
+    Only exact ``float`` / ``int`` values strictly inside their ranges pass, so anything else
+    goes through the full checks, in their order, with their errors.
+    """
+    return (type(subset) is float and 0.0 < subset < 1.0 and type(epsilon) is float
+            and 0.0 < epsilon < 1.0 and type(n_samples) is int and n_samples >= 1
+            and subset_rule in SUBSET_RULES and nan_policy in NAN_POLICIES)
 
 
 def _check_common(subset: float, subset_rule: str, epsilon: float, n_samples: int,
                   nan_policy: str, n_name: str = "n_samples") -> tuple[float, float, int]:
+    if _plain_args(subset, subset_rule, epsilon, n_samples, nan_policy):
+        return subset, epsilon, n_samples
     subset = check_subset(subset, subset_rule)
     if nan_policy not in NAN_POLICIES:
         raise ValueError(f"nan_policy must be one of {NAN_POLICIES}, got {nan_policy!r}")
@@ -392,29 +418,68 @@ def certified_minimize(
     >>> bool(cert.bound >= res.cost - 0.0), round(cert.confidence, 3)
     (True, 0.951)
     """
-    n_p = check_positive_int("n_samples", n_samples)
-    subset, epsilon, n_v = _check_common(subset, subset_rule, epsilon, n_verify, nan_policy,
-                                         "n_verify")
+    if (type(n_samples) is int and n_samples >= 1 and type(n_verify) is int and n_verify >= 1
+            and type(subset) is float and 0.0 < subset < 1.0 and type(epsilon) is float
+            and 0.0 < epsilon < 1.0 and subset_rule in SUBSET_RULES
+            and nan_policy in NAN_POLICIES):  # _plain_args, inlined: nothing to convert
+        n_p, n_v = n_samples, n_verify
+    else:
+        n_p = check_positive_int("n_samples", n_samples)
+        subset, epsilon, n_v = _check_common(subset, subset_rule, epsilon, n_verify, nan_policy,
+                                             "n_verify")
     check_space(space)
-    g = as_generator(rng)
+    g = rng if type(rng) is _GENERATOR else as_generator(rng)
     drawn = space.sample(n_p + n_v, g)
     samples = drawn[:n_p]
     costs = real_array(cost(samples))
     if subset_rule == "best" and costs.shape == (n_p,):
         # the sort that picks D also proves the costs finite (NaN sorts last, -inf first)
-        ordered = np.sort(costs)
-        if not (math.isfinite(ordered[0]) and math.isfinite(ordered[-1])):
+        ordered = costs.copy()  # np.sort's own two steps, without its dispatch
+        ordered.sort()
+        d_min = ordered.item(0)
+        if not (math.isfinite(d_min) and math.isfinite(ordered.item(-1))):
             costs = check_costs(costs, n_p, nan_policy=nan_policy)
             ordered = np.sort(costs)
-        d = ordered[:subset_size(subset, n_p)]
-        d_min, d_max = float(d[0]), float(d[-1])
+            d_min = ordered.item(0)
+        k = subset_size(subset, n_p)
+        d = ordered[:k]
+        d_max = ordered.item(k - 1)
     else:
         costs = check_costs(costs, n_p, nan_policy=nan_policy)
         d, d_min, d_max = subset_extremes(costs, subset, subset_rule, g)
-    result = result_from_costs(samples, costs, tie_break)
+    if tie_break is None:  # result_from_costs, inlined
+        i = int(costs.argmin())
+        result = _new(PercentileResult)
+        result.__dict__.update(x=samples[i], cost=float(costs[i]), index=i, samples=samples,
+                               costs=costs, n_samples=n_p)
+    else:
+        result = result_from_costs(samples, costs, tie_break)
     verify = drawn[n_p:]
-    values, bound = _verify(cost, verify, n_v, nan_policy, d, d_min, d_max)
-    cert = _certificate(bound, epsilon, n_v, d, subset_rule, subset, result, verify, values)
+    values, v_min, v_max = _checked_extremes(cost(verify), n_v, nan_policy)
+    # max_variance's exact shortcut, inlined (the usual case); otherwise max_variance decides
+    outer = max(v_max - d_max, d_min - v_min)
+    bound = (outer if outer >= d_max - d_min
+             else max_variance(values, v_min, v_max, d, d_min, d_max))
+    cert = _new(GapCertificate)  # _certificate, inlined
+    cert.__dict__.update(
+        bound=bound,
+        epsilon=epsilon,
+        confidence=confidence_unchecked(n_v, epsilon),
+        n_samples=n_v,
+        subset_size=d.shape[0],
+        subset_rule=subset_rule,
+        subset_fraction=subset,
+        solution_cost=result.cost,
+        n_percentile_samples=n_p,
+        samples=verify,
+        values=values,
+        subset_values=d,
+        p_hat=None,
+        p_lower=None,
+        p_confidence=None,
+        reference_value=None,
+        fairness_samples=None,
+    )
     return result, cert
 
 
@@ -451,5 +516,3 @@ def bound_gap_batch(
         values=values,
     )
 
-
-_GAP_DEFAULTS = field_defaults(GapCertificate)

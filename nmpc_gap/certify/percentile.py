@@ -20,7 +20,6 @@ from nmpc_gap.certify._validation import (
     check_positive_int,
     real_array,
 )
-from nmpc_gap.certify.records import trusted
 from nmpc_gap.certify.spaces import Space, check_space
 
 __all__ = [
@@ -34,8 +33,7 @@ __all__ = [
     "select_best",
 ]
 
-_NO_DEFAULTS: dict = {}
-"""``trusted`` defaults for :class:`PercentileResult` (every field is always given)."""
+_new = object.__new__
 
 CostFunction = Callable[[np.ndarray], np.ndarray]
 """A vectorised cost: ``(n, dim)`` decisions in, ``(n,)`` real costs out."""
@@ -134,12 +132,13 @@ def result_from_costs(
 ) -> PercentileResult:
     """The :class:`PercentileResult` of validated ``samples`` and their ``(N_p,)`` costs.
 
-    Hot path: the frozen dataclass is filled without its ``__init__`` (see
-    :func:`~nmpc_gap.certify.records.trusted`).
+    Hot path: the frozen dataclass is filled without its ``__init__``, by one dict update.
     """
     i = int(costs.argmin()) if tie_break is None else select_best(costs, samples, tie_break)
-    return trusted(PercentileResult, _NO_DEFAULTS, x=samples[i], cost=float(costs[i]), index=i,
-                   samples=samples, costs=costs, n_samples=costs.shape[0])
+    res = _new(PercentileResult)
+    res.__dict__.update(x=samples[i], cost=float(costs[i]), index=i, samples=samples, costs=costs,
+                        n_samples=costs.shape[0])
+    return res
 
 
 def percentile_minimize(

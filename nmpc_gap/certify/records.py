@@ -18,7 +18,7 @@ because certificates written by nmpc-gap 0.1 carry these strings and must keep l
 has no meaningful sign or size, so it is "no value".
 
 :func:`trusted` builds a frozen dataclass from already validated fields without its
-``__init__`` (the percentile and gap hot paths).
+``__init__`` (for hot paths; the percentile and gap ones fill the instance dict themselves).
 """
 
 from __future__ import annotations

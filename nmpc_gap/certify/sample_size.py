@@ -9,6 +9,7 @@ paper's formula.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from fractions import Fraction
@@ -62,8 +63,13 @@ def _tail(n: int, epsilon: float, rank: int) -> float:
     return float(stats.poisson.sf(float(rank - 1), lam))
 
 
+@functools.lru_cache(maxsize=1024, typed=True)
 def confidence_unchecked(n: int, epsilon: float, rank: int = 1) -> float:
-    """:func:`confidence` for validated ``1 <= rank <= n``, ``epsilon`` in (0, 1] (hot path)."""
+    """:func:`confidence` for validated ``1 <= rank <= n``, ``epsilon`` in (0, 1] (hot path).
+
+    Cached per ``(n, epsilon, rank)`` and argument type: a certificate per MPC step or
+    benchmark trial repeats the same few pairs, and ``rank > 1`` calls scipy.
+    """
     if rank == 1:
         if epsilon == 1.0:
             return 1.0

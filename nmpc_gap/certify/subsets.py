@@ -11,6 +11,7 @@ validates its own.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
@@ -60,8 +61,9 @@ def check_subset(subset: Any, subset_rule: Any) -> float:
     return check_probability("subset", subset)
 
 
+@functools.lru_cache(maxsize=256, typed=True)
 def subset_size(subset: float, n_p: int) -> int:
-    """``|D| = ceil(subset * N_p)``, at least 1 (the "best" and "random" rules)."""
+    """``|D| = ceil(subset * N_p)``, at least 1 (the "best" and "random" rules; cached)."""
     return max(1, math.ceil(subset * n_p - 1e-9))
 
 
@@ -107,8 +109,12 @@ def subset_extremes(
     """
     if subset_rule == "best":
         k = subset_size(subset, costs.shape[0])
-        d = np.sort(costs)[:k]
-        return d, float(d[0]), float(d[-1])
+        if type(costs) is np.ndarray:
+            ordered = costs.copy()  # np.sort's own two steps, without its dispatch
+            ordered.sort()
+        else:
+            ordered = np.sort(costs)
+        return ordered[:k], float(ordered[0]), float(ordered[k - 1])
     d = subset_unsorted(costs, subset, subset_rule, g)
     return d, float(_MIN(d)), float(_MAX(d))
 
