@@ -47,6 +47,7 @@ from nmpc_gap.calibration.spec import (
 __all__ = ["compute_environment", "run_environments", "closed_loop_state", "episode_env"]
 
 _ENVS: dict[Any, Any] = {}
+_SOLVERS: dict[Any, PercentileMPC] = {}
 
 _T = TypeVar("_T")
 
@@ -66,6 +67,16 @@ def episode_env(spec: RunSpec, driver: PercentileMPC) -> Any:
                        others_motion=spec.closed_loop.others_motion)
         _ENVS[key] = env
     return env
+
+
+def _solver(spec: RunSpec, n_samples: int) -> PercentileMPC:
+    """The run's ``N_p = n_samples`` controller, made once per process and settings; every
+    :meth:`~PercentileMPC.solve` gets its own generator, so sharing it changes nothing."""
+    key = (spec.mpc, spec.scene_distribution, int(n_samples))
+    mpc = _SOLVERS.get(key)
+    if mpc is None:
+        mpc = _SOLVERS[key] = spec.controller(n_samples)
+    return mpc
 
 
 def _acted_states(env: Any, driver: PercentileMPC, env_seed: int, scene: Scene,
@@ -145,9 +156,9 @@ def _gaps(spec: RunSpec, index: int, scene: Scene, posed: list[dict[str, Any]],
                                                      "source", "reference_x", "percentile_x")}
     for k, n in enumerate(spec.n_samples):
         p = posed[k]
-        sol = spec.controller(n).solve(p["state"], scene, p["others"],
-                                       rng=spec.generator(index, PERCENTILE_STREAM, n),
-                                       others_velocity=p["others_velocity"])
+        sol = _solver(spec, n).solve(p["state"], scene, p["others"],
+                                     rng=spec.generator(index, PERCENTILE_STREAM, n),
+                                     others_velocity=p["others_velocity"])
         x = np.asarray(sol.result.x)
         j_star = float(sol.cost)
         j_check = float(problems[k].cost(x[None])[0])
@@ -215,8 +226,8 @@ def compute_environment(spec: RunSpec, index: int) -> dict[str, Any]:
             source=gaps["source"],
             reference_x=gaps["reference_x"],
             percentile_x=gaps["percentile_x"],
-            reference_in_obstacle=[bool(scene.in_obstacle(np.asarray(x)[None])[0])
-                                   for x in gaps["reference_x"]],
+            reference_in_obstacle=[bool(v) for v in scene.in_obstacle(
+                np.asarray(gaps["reference_x"], dtype=float).reshape(-1, 2))],
             ipopt_status=[[q.status for q in r.refinements] for r in refs],
             ipopt_iterations=[[q.iterations for q in r.refinements] for r in refs],
             ipopt_values=[[_finite_or_none(v) for v in r.refined_values.tolist()]

@@ -12,17 +12,33 @@ minimises) it
 2. adds a polar grid of ``rim_points`` waypoints on the outer rim ``||w - p|| = r_max`` (clipped to
    ``W``), where the minimum of the shortest-path cost ``S`` over a disc lies unless a goal or a
    constraint is inside it;
-3. refines the ``top_k`` (5) best distinct candidates (at least ``distinct_radius`` apart) with
-   IPOPT on the smooth NLP of :mod:`nmpc_gap.calibration.nlp` (one cached parametric ``nlpsol``
-   per process), projects IPOPT's points onto the waypoint set and re-scores them with ``J``;
-4. runs a vectorised exact-``J`` local search ("zoom") from the best ``local_candidates``
-   distinct points found so far (samples, rim and IPOPT points): each round samples
+3. runs a vectorised exact-``J`` local search ("zoom") from the best ``local_candidates``
+   distinct samples and rim points (at least ``distinct_radius`` apart): each round samples
    ``local_samples`` points in a disc around every incumbent, projects them onto the waypoint
    set and keeps strict improvements; a disc halves after a round without improvement, so the
    search resolves the kinks of the piecewise-bilinear ``S`` (where IPOPT cycles) and the
-   boundary of the feasible set to ~1e-5 m;
-5. reports ``value`` = the minimum of ``J`` over every point evaluated (and over optional extra
+   boundary of the feasible set;
+4. polishes the local-search results with ``polish_rounds`` more rounds from the radius
+   ``polish_radius`` (1 mm), down to ~1e-9 m where a disc keeps halving;
+5. refines with IPOPT, on the smooth NLP of :mod:`nmpc_gap.calibration.nlp` (one cached
+   parametric ``nlpsol`` per structure and process), only the candidates that can still win:
+   the (up to ``top_k``) best distinct polished points whose disc is still at least
+   ``refine_radius`` wide, i.e. that were still descending; a disc that collapsed marks a local
+   minimum the exact search has resolved to about its width. IPOPT's points are projected onto
+   the waypoint set and re-scored with ``J``; they and the descending candidates then get
+   ``follow_rounds`` zoom rounds whose discs also double after an improvement, which follows a
+   slow descent along a constraint boundary (where a shrinking disc crawls). Without local
+   search (``local_candidates = 0``) IPOPT starts from the ``top_k`` best distinct samples and
+   rim points, as the paper's reference does;
+6. reports ``value`` = the minimum of ``J`` over every point evaluated (and over optional extra
    candidates, e.g. the percentile solutions, so that a gap ``J(s*) - value`` is never negative).
+
+Searching with the exact ``J`` first and refining only the candidates that can still win gives
+the same or a lower ``J*`` than refining the best raw samples with IPOPT first (the order of
+nmpc-gap <= 0.1.0), at about a third of the cost: an IPOPT run costs a fixed ~0.6 ms plus
+~0.1 ms per iteration, far more than a zoom round over every candidate. Measured side by side
+on the same validation environments (seed 0): lower in 16 % of them (by up to 34 um), higher
+by more than 1e-9 in one of 9 000 (by 1.8e-8 m, a kink IPOPT's smooth model found first).
 
 If a point with ``J = 0`` is found (a goal cell is reachable inside the annulus) the search stops:
 ``S >= 0``, so 0 is the exact minimum.
@@ -35,6 +51,7 @@ and the rollout only where ``S`` is below the reference (``J < value`` needs a f
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -86,18 +103,38 @@ class ReferenceSettings:
     """Initial radius (m) of the local-search disc (about the spacing of 2000 samples)."""
 
     top_k: int = 5
-    """IPOPT refinements per problem, from the best distinct candidates (0 = none)."""
+    """Most IPOPT refinements per problem, from the best distinct polished local-search results
+    that are still descending (see ``refine_radius``; without local search: from the best
+    distinct samples and rim points); 0 = none."""
+
+    polish_rounds: int = 20
+    """Zoom rounds of the polish of the local-search results and of the IPOPT points (0 = none;
+    no polish without local search)."""
+
+    polish_radius: float = 1e-3
+    """Initial radius (m) of the polish discs."""
+
+    refine_radius: float = 1e-6
+    """IPOPT refines only polished candidates whose disc is still at least this wide (m), i.e.
+    still descending; a disc that collapsed below it marks a local minimum resolved by the
+    exact search (with local search; without it IPOPT starts from the best samples)."""
+
+    follow_rounds: int = 48
+    """Rounds of the last zoom, from the candidates still descending and IPOPT's points, whose
+    discs double (up to 16 times ``polish_radius``) after an improvement and halve after a
+    round without one: it follows a slow descent along a constraint boundary (0 = none)."""
 
     ipopt: IpoptSettings = field(default_factory=IpoptSettings)
     """IPOPT options of the refinement."""
 
     def __post_init__(self) -> None:
         check_positive_int("n_samples", self.n_samples)
-        for name in ("rim_points", "local_candidates", "top_k"):
+        for name in ("rim_points", "local_candidates", "top_k", "polish_rounds",
+                     "follow_rounds"):
             check_positive_int(name, getattr(self, name), minimum=0)
         check_positive_int("local_rounds", self.local_rounds)
         check_positive_int("local_samples", self.local_samples)
-        for name in ("distinct_radius", "local_radius"):
+        for name in ("distinct_radius", "local_radius", "polish_radius", "refine_radius"):
             check_positive_float(name, getattr(self, name))
         if isinstance(self.ipopt, dict):
             object.__setattr__(self, "ipopt", IpoptSettings(**self.ipopt))
@@ -172,12 +209,28 @@ class DenseCheck:
 
 
 # ----------------------------------------------------------------------------- geometry helpers
+def _disc_inside(problem: WaypointProblem) -> bool:
+    """The disc ``||w - p|| <= r_max`` lies inside ``W`` shrunk by :data:`W_INSET` (with 1e-9 m
+    to spare), so the clip of :func:`project` moves no point."""
+    sp = problem.space
+    if sp.bounds is None:
+        return True
+    lo, hi = sp.bounds
+    r = sp.r_max + 1e-9
+    c = sp.center
+    return bool(c[0] - r >= lo[0] + W_INSET and c[1] - r >= lo[1] + W_INSET
+                and c[0] + r <= hi[0] - W_INSET and c[1] + r <= hi[1] - W_INSET)
+
+
 def project(problem: WaypointProblem, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Project ``points`` (n, 2) onto the waypoint set; return ``(projected, inside)``.
 
     Radial clamp to ``[r_min, r_max]`` around the robot, then a clip to ``W`` shrunk by
     :data:`W_INSET` (1e-6 m); a clipped point can fall inside ``r_min`` near a corner of ``W``,
-    which ``inside`` (``space.contains``) reports.
+    which ``inside`` (``space.contains``) reports. ``space.contains`` is asked only about the
+    points the clip moved (and points at the centre or not finite): a point only clamped
+    radially lies in the annulus and in ``W`` by construction (to rounding, far inside
+    ``contains``' tolerance).
 
     Why the inset: the reference is the optimum up to sets of zero area (no sampling controller
     can ever draw a point of a line), and on the boundary of ``W`` the cost need not be the limit
@@ -189,12 +242,26 @@ def project(problem: WaypointProblem, points: np.ndarray) -> tuple[np.ndarray, n
     P = np.asarray(points, dtype=float).reshape(-1, 2)
     d = P - sp.center
     r = np.sqrt(np.einsum("ij,ij->i", d, d))
-    rr = np.clip(r, sp.r_min, sp.r_max)
-    scale = np.divide(rr, r, out=np.ones_like(r), where=r > 0)
-    Q = sp.center + d * scale[:, None]
-    if sp.bounds is not None:
-        np.clip(Q, sp.bounds[0] + W_INSET, sp.bounds[1] - W_INSET, out=Q)
-    return Q, sp.contains(Q)
+    good = r > 0.0
+    good &= r < math.inf
+    rr = np.maximum(r, sp.r_min)
+    np.minimum(rr, sp.r_max, out=rr)
+    if good.all():
+        rr /= r
+        d *= rr[:, None]
+    else:  # a point at the centre stays there (scale 1)
+        d *= np.divide(rr, r, out=np.ones_like(r), where=r > 0)[:, None]
+    d += sp.center
+    Q = d
+    ask = ~good
+    if sp.bounds is not None and not _disc_inside(problem):
+        C = np.clip(Q, sp.bounds[0] + W_INSET, sp.bounds[1] - W_INSET)
+        ask |= np.any(C != Q, axis=1)
+        Q = C
+    inside = np.ones(Q.shape[0], dtype=bool)
+    if ask.any():
+        inside[ask] = sp.contains(Q[ask])
+    return Q, inside
 
 
 def _checked(problem: WaypointProblem, points: np.ndarray) -> np.ndarray:
@@ -210,6 +277,8 @@ def _projected_cost(problem: WaypointProblem, points: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
     """``(projected points, J there)``; points outside the waypoint set get ``inf``."""
     Q, inside = project(problem, points)
+    if inside.all():
+        return Q, _checked(problem, Q)
     J = np.full(Q.shape[0], np.inf)
     if inside.any():
         J[inside] = _checked(problem, Q[inside])
@@ -221,22 +290,37 @@ def _cost(problem: WaypointProblem, points: np.ndarray) -> np.ndarray:
     return _projected_cost(problem, points)[1]
 
 
+@functools.lru_cache(maxsize=8)
+def _unit_circle(n: int) -> np.ndarray:
+    """``n`` points of the unit circle at angles ``2 pi k / n`` (read-only, cached)."""
+    t = (2.0 * math.pi / n) * np.arange(n)
+    out = np.column_stack([np.cos(t), np.sin(t)])
+    out.setflags(write=False)
+    return out
+
+
 def _rim(problem: WaypointProblem, n: int) -> np.ndarray:
     if n == 0:
         return np.empty((0, 2))
     sp = problem.space
-    t = (2.0 * math.pi / n) * np.arange(n)
-    P = sp.center + sp.r_max * np.column_stack([np.cos(t), np.sin(t)])
+    P = sp.center + sp.r_max * _unit_circle(n)
     Q, inside = project(problem, P)
     return Q[inside]
 
 
 def _distinct(points: np.ndarray, values: np.ndarray, k: int, radius: float,
               pool: int = 256) -> np.ndarray:
-    """Indices of up to ``k`` best points pairwise >= ``radius`` apart (greedy by value)."""
+    """Indices of up to ``k`` best points pairwise >= ``radius`` apart (greedy by value; among
+    equal values the first index)."""
     if k == 0 or points.shape[0] == 0:
         return np.empty(0, dtype=np.intp)
-    order = np.argsort(values, kind="stable")[:pool]
+    if values.size > pool and not np.isnan(values).any():
+        # the ``pool`` best in stable order, without sorting them all
+        kth = np.partition(values, pool - 1)[pool - 1]
+        cand = np.flatnonzero(values <= kth)
+        order = cand[np.argsort(values[cand], kind="stable")][:pool]
+    else:
+        order = np.argsort(values, kind="stable")[:pool]
     P = points[order]
     chosen = [0]
     near = np.sum((P - P[0]) ** 2, axis=1) < radius**2
@@ -267,27 +351,43 @@ def local_search(
     incumbent moves to a strictly better point, and its disc halves after a round without
     improvement. Returns ``(points, values, n_evaluations)``.
     """
+    C, V, _, n = _zoom(problem, centers, values, rng, radius, rounds, n_samples)
+    return C, V, n
+
+
+def _zoom(problem: WaypointProblem, centers: np.ndarray, values: np.ndarray,
+          rng: np.random.Generator, radius: float | np.ndarray, rounds: int, n_samples: int,
+          grow: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """:func:`local_search` (a disc also grows by ``grow`` after an improvement, up to 16 times
+    its start), returning each incumbent's final disc radius too."""
     C = np.array(centers, dtype=float).reshape(-1, 2)
     V = np.array(values, dtype=float).reshape(-1)
     m = C.shape[0]
+    rho = np.array(np.broadcast_to(np.asarray(radius, dtype=float), (m,)))
+    cap = 16.0 * rho  # a growing disc stays within 16 times its start
     if m == 0:
-        return C, V, 0
-    rho = np.full(m, float(radius))
+        return C, V, rho, 0
     rows = np.arange(m)
+    P = np.empty((m, n_samples, 2))
     for _ in range(rounds):
         u = rng.random((m, n_samples, 2))
-        rad = rho[:, None] * np.sqrt(u[..., 0])
-        ang = (2.0 * math.pi) * u[..., 1]
-        P = C[:, None, :] + rad[..., None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+        rad = np.sqrt(u[..., 0])
+        rad *= rho[:, None]
+        ang = u[..., 1] * (2.0 * math.pi)
+        for j, trig in ((0, np.cos), (1, np.sin)):  # P = C + rad (cos, sin)(ang)
+            t = trig(ang)
+            t *= rad
+            np.add(t, C[:, None, j], out=P[..., j])
         Q, J = _projected_cost(problem, P.reshape(-1, 2))
         J = J.reshape(m, n_samples)
         k = np.argmin(J, axis=1)
         best = J[rows, k]
         better = best < V
-        C[better] = Q.reshape(m, n_samples, 2)[rows[better], k[better]]
-        V[better] = best[better]
-        rho = np.where(better, rho, 0.5 * rho)
-    return C, V, m * n_samples * rounds
+        if better.any():
+            C[better] = Q.reshape(m, n_samples, 2)[rows[better], k[better]]
+            V[better] = best[better]
+        rho = np.where(better, np.minimum(grow * rho, cap) if grow != 1.0 else rho, 0.5 * rho)
+    return C, V, rho, m * n_samples * rounds
 
 
 # ----------------------------------------------------------------------------- the reference
@@ -321,6 +421,64 @@ def _best(points: list[np.ndarray], values: list[np.ndarray], sources: list[str]
     return best_val, best_x, best_src
 
 
+class _Stages:
+    """The points and ``J`` values of every stage of one search, in order."""
+
+    def __init__(self) -> None:
+        self.points: list[np.ndarray] = []
+        self.values: list[np.ndarray] = []
+        self.sources: list[str] = []
+        self.n_eval = 0
+
+    def add(self, X: np.ndarray, J: np.ndarray, source: str, n_eval: int | None = None) -> None:
+        self.points.append(X)
+        self.values.append(J)
+        self.sources.append(source)
+        self.n_eval += X.shape[0] if n_eval is None else n_eval
+
+    @property
+    def minimum(self) -> float:
+        return min((float(V.min()) for V in self.values if V.size), default=math.inf)
+
+
+def _search(problem: WaypointProblem, s: ReferenceSettings, g: np.random.Generator,
+            st: _Stages, pool_X: np.ndarray, pool_J: np.ndarray
+            ) -> tuple[list[Refinement], np.ndarray]:
+    """Stages 3-5 of the module docstring; ``(refinements, their J values)``."""
+    idx = _distinct(pool_X, pool_J, s.local_candidates, s.distinct_radius)
+    if idx.size == 0:  # no local search: IPOPT from the best distinct samples and rim points
+        if not s.top_k:
+            return [], np.empty(0)
+        refinements, refined_values, IX, IJ = _refine(problem, s, pool_X, pool_J)
+        st.add(IX, IJ, "ipopt")
+        return refinements, refined_values
+    LX, LJ, n = local_search(problem, pool_X[idx], pool_J[idx], g, radius=s.local_radius,
+                             rounds=s.local_rounds, n_samples=s.local_samples)
+    st.add(LX, LJ, "local", n)
+    rho = np.full(LX.shape[0], math.inf)  # without a polish every candidate may be refined
+    if s.polish_rounds and st.minimum > 0.0:
+        LX, LJ, rho, n = _zoom(problem, LX, LJ, g, s.polish_radius, s.polish_rounds,
+                               s.local_samples)
+        st.add(LX, LJ, "local", n)
+    descending = rho >= s.refine_radius
+    if not (descending.any() and st.minimum > 0.0):
+        return [], np.empty(0)
+    refinements: list[Refinement] = []
+    refined_values = np.empty(0)
+    if s.top_k:
+        refinements, refined_values, IX, IJ = _refine(problem, s, LX[descending],
+                                                      LJ[descending])
+        st.add(IX, IJ, "ipopt")
+        LX, LJ = np.concatenate([LX[descending], IX]), np.concatenate([LJ[descending], IJ])
+    else:
+        LX, LJ = LX[descending], LJ[descending]
+    if s.follow_rounds and st.minimum > 0.0:  # follow the descent: discs grow on success
+        LX, LJ, _, n = _zoom(problem, LX, LJ, g, s.polish_radius, s.follow_rounds,
+                             s.local_samples, grow=2.0)
+        st.add(LX, LJ, "local", n)
+    return refinements, refined_values
+
+
 def reference_optimum(
     problem: WaypointProblem,
     *,
@@ -352,42 +510,22 @@ def reference_optimum(
         raise TypeError(f"settings must be ReferenceSettings, got {type(s).__name__}")
     g = as_generator(rng)
 
+    st = _Stages()
     U = problem.space.sample(s.n_samples, g)
     JU = _checked(problem, U)
+    st.add(U, JU, "samples")
     R = _rim(problem, s.rim_points)
-    JR = _checked(problem, R) if R.shape[0] else np.empty(0)
-    points = [U, R]
-    values = [JU, JR]
-    sources = ["samples", "rim"]
+    st.add(R, _checked(problem, R) if R.shape[0] else np.empty(0), "rim")
     best_sample = float(JU.min())
-    n_eval = U.shape[0] + R.shape[0]
     refinements: list[Refinement] = []
     refined_values = np.empty(0)
+    if st.minimum > 0.0:  # J = 0 is the exact minimum (S >= 0): nothing to refine
+        refinements, refined_values = _search(problem, s, g, st, np.concatenate(st.points),
+                                              np.concatenate(st.values))
 
-    pool_X = np.concatenate([U, R])
-    pool_J = np.concatenate([JU, JR])
-    if pool_J.min() > 0.0:  # J = 0 is the exact minimum (S >= 0): nothing to refine
-        if s.top_k:
-            refinements, refined_values, IX, IJ = _refine(problem, s, pool_X, pool_J)
-            if IX.shape[0]:
-                n_eval += IX.shape[0]
-                points.append(IX)
-                values.append(IJ)
-                sources.append("ipopt")
-                pool_X = np.concatenate([pool_X, IX])
-                pool_J = np.concatenate([pool_J, IJ])
-        idx = _distinct(pool_X, pool_J, s.local_candidates, s.distinct_radius)
-        if idx.size and pool_J.min() > 0.0:
-            LX, LJ, n = local_search(problem, pool_X[idx], pool_J[idx], g,
-                                     radius=s.local_radius, rounds=s.local_rounds,
-                                     n_samples=s.local_samples)
-            n_eval += n
-            points.append(LX)
-            values.append(LJ)
-            sources.append("local")
-
-    best_val, best_x, best_src = _best(points, values, sources, U[0])
+    best_val, best_x, best_src = _best(st.points, st.values, st.sources, U[0])
     search_value = best_val
+    n_eval = st.n_eval
     if candidates is not None:
         CX = np.asarray(candidates, dtype=float).reshape(-1, 2)
         if CX.shape[0]:

@@ -199,7 +199,7 @@ def spec_from_certificates(
             raise ValueError("certificates validated together must differ only in N_p; "
                              f"N_p={c.n_samples} vs N_p={first.n_samples} differ in: "
                              + ("; ".join(diffs) or "states / reference settings"))
-    mpc = MPCConfig(**base_mpc)
+    mpc = MPCConfig.from_dict(base_mpc)
     dist_d = {k: v for k, v in base["scene_distribution"].items() if k != "kind"}
     dist_d["grid_shape"] = tuple(dist_d["grid_shape"])
     dist = SceneDistribution(**dist_d)

@@ -3,12 +3,14 @@
 Measures, on this machine:
 
 * ``nmpc-gap calibrate`` on its defaults (R = 459, N_p = 300, epsilon = 0.01, reference with
-  2000 samples + rim grid + IPOPT top-5 + local search, 10 % dense check) with 1 and with 2
-  worker processes; the speed-up from 1 to 2 workers (targets: <= 30 s on 2 cores, >= 1.7x);
+  2000 samples + rim grid + exact local search and polish + IPOPT where it can still win, 10 %
+  dense check) with 1 and with 2 worker processes; the speed-up from 1 to 2 workers (targets:
+  <= 30 s on 2 cores, >= 1.7x);
 * the machine's own ceiling for that speed-up: two copies of a fixed CPU-bound job in two
   processes against one copy in one (2.0 on two free cores; a shared host gives less);
-* validation throughput with 2 workers on ``validation_environments`` fresh environments and
-  the extrapolated time of the paper's 50 000 (target <= 15 min on 2 cores).
+* validation throughput with 2 workers on ``validation_environments`` fresh environments
+  (environments per second, pool start-up included) and the projected time of the paper's
+  50 000 (target <= 6 min on 2 cores), with the time per environment inside a worker.
 
 Benchmarks are not tests: nothing here asserts on time. The load average before and after is
 recorded because other processes on the machine change the figures.
@@ -22,7 +24,7 @@ from typing import Any
 __all__ = ["run", "report"]
 
 TARGET_CALIBRATION_S = 30.0
-TARGET_VALIDATION_S = 15 * 60.0
+TARGET_VALIDATION_S = 6 * 60.0
 TARGET_SPEEDUP = 1.7
 
 
@@ -110,6 +112,8 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
         validation_seconds=t_val,
         validation_rate=n_val / t_val,
         validation_50000_extrapolated_seconds=50_000 * t_val / n_val,
+        validation_seconds_per_environment=val.timing.get("seconds_per_environment"),
+        validation_load=val.timing.get("load_average"),
         validation_fraction_under=val.fraction_under,
         validation_cutoff=val.cutoff,
         load_after=load_average(),
@@ -119,6 +123,14 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
 
 def _fmt_load(v: list[float] | None) -> str:
     return "n/a" if v is None else ", ".join(f"{x:.2f}" for x in v)
+
+
+def _per_environment(res: dict[str, Any]) -> str:
+    t = res.get("validation_seconds_per_environment")
+    if t is None:
+        return ""
+    met = res["validation_50000_extrapolated_seconds"] <= TARGET_VALIDATION_S
+    return f"{t * 1e3:.1f} ms per environment in a worker; {'met' if met else 'NOT met'}"
 
 
 def report(res: dict[str, Any]) -> str:
@@ -144,10 +156,10 @@ def report(res: dict[str, Any]) -> str:
          "what two busy processes get from the 2 cores right now"],
         [f"validate {res['validation_environments']} environments, 2 workers",
          f"{res['validation_seconds']:.1f} s", "",
-         f"{res['validation_rate']:.1f} environments/s"],
-        ["validate 50 000 (extrapolated)",
+         f"{res['validation_rate']:.1f} environments/s (pool start-up included)"],
+        ["validate 50 000, 2 workers (projected from that rate)",
          f"{res['validation_50000_extrapolated_seconds'] / 60:.1f} min",
-         f"<= {TARGET_VALIDATION_S / 60:.0f} min", ""],
+         f"<= {TARGET_VALIDATION_S / 60:.0f} min", _per_environment(res)],
     ]
     m = res["machine"]
     ip = res["ipopt"]
