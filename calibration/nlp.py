@@ -70,6 +70,10 @@ __all__ = [
     "OBSTACLE_SLOTS",
     "SCREEN_TOLERANCE",
     "screen",
+    "smooth_cell_distance",
+    "lyapunov_step",
+    "window_objective",
+    "lattice_window",
 ]
 
 OBSTACLE_SLOTS: int = 6
@@ -303,14 +307,61 @@ class Refinement:
     success: bool
 
 
-def _outside(x: Any, y: Any, cell: Any) -> Any:
-    """Smooth signed distance of ``(x, y)`` to the rectangle ``cell = [cx, cy, hx, hy]``."""
+def smooth_cell_distance(x: Any, y: Any, cell: Any) -> Any:
+    """Smooth signed distance (CasADi) of ``(x, y)`` to the rectangle ``cell = [cx, cy, hx,
+    hy]``: the NLP's obstacle constraint ``>= 0`` (see the module docstring)."""
     import casadi as ca
 
     qx = ca.fabs(x - cell[0]) - cell[2]
     qy = ca.fabs(y - cell[1]) - cell[3]
     out = ca.sqrt(ca.fmax(qx, 0) ** 2 + ca.fmax(qy, 0) ** 2 + _SD_DELTA**2)
     return out - _SD_DELTA + ca.fmin(ca.fmax(qx, qy), 0)
+
+
+def lyapunov_step(px: Any, py: Any, th: Any, w: Any, *, dt: float, linear_gain: float,
+                  angular_gain: float, v_max: float, omega_max: float) -> tuple[Any, Any, Any]:
+    """One step (CasADi) of the unicycle under the Lyapunov controller towards waypoint ``w``:
+    the NLP's rollout (constraints (a), (b), (d)); returns the next ``(px, py, th)``."""
+    import casadi as ca
+
+    c, sn = ca.cos(th), ca.sin(th)
+    dx, dy = w[0] - px, w[1] - py
+    v = ca.fmin(ca.fmax(linear_gain * (dx * c + dy * sn), -v_max), v_max)
+    om = ca.fmin(ca.fmax(angular_gain * (dy * c - dx * sn), -omega_max), omega_max)
+    return px + dt * v * c, py + dt * v * sn, th + dt * om
+
+
+def window_objective(w: Any, origin: Any, coef: Any, window: tuple[int, int],
+                     spacing: tuple[float, float]) -> Any:
+    """``S(w)`` (CasADi) on a lattice window: origin ``(2,)``, values ``coef`` ``(ny', nx')``
+    row-major (like ``DistanceField.values``), ``window = (nx', ny')`` nodes ``spacing`` apart.
+
+    Bilinear interpolation written as a tensor product of hat functions,
+    ``S(w) = sum_ij V[j, i] hat(u - i) hat(v - j)``, ``hat(t) = max(0, 1 - |t|)``: exact on a
+    uniform lattice for ``w`` inside the window, 0 far outside it.
+    """
+    import casadi as ca
+
+    wx, wy = window
+    u = (w[0] - origin[0]) / spacing[0]
+    v = (w[1] - origin[1]) / spacing[1]
+    hat_u = ca.vertcat(*[ca.fmax(0, 1 - ca.fabs(u - i)) for i in range(wx)])
+    hat_v = ca.vertcat(*[ca.fmax(0, 1 - ca.fabs(v - j)) for j in range(wy)])
+    return ca.dot(hat_v, ca.mtimes(ca.reshape(coef, wx, wy).T, hat_u))
+
+
+def lattice_window(field: Any, window: tuple[int, int], spacing: tuple[float, float],
+                   lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Origin ``(2,)`` and values ``(ny', nx')`` of the ``window`` of ``field``'s lattice that
+    covers the box ``[lo, hi]`` (for :func:`window_objective`)."""
+    wx, wy = window
+    hx, hy = spacing
+    i0 = min(max(math.floor((lo[0] - field.xs[0]) / hx), 0), field.xs.size - wx)
+    j0 = min(max(math.floor((lo[1] - field.ys[0]) / hy), 0), field.ys.size - wy)
+    if field.xs[i0 + wx - 1] < hi[0] or field.ys[j0 + wy - 1] < hi[1]:  # cannot happen
+        raise RuntimeError("lattice window does not cover the waypoint box")
+    return (np.array([field.xs[i0], field.ys[j0]]),
+            np.asarray(field.values[j0:j0 + wy, i0:i0 + wx], dtype=float))
 
 
 class RefinementNLP:
@@ -327,7 +378,6 @@ class RefinementNLP:
         H, m = s.horizon, s.n_agents
         kw, kr = s.n_waypoint_cells, s.n_rollout_cells
         wx, wy = s.window
-        hx, hy = s.spacing
 
         w = ca.SX.sym("w", 2)
         state = ca.SX.sym("state", 3)
@@ -341,25 +391,20 @@ class RefinementNLP:
         lbg: list[float] = []
         ubg: list[float] = []
         for k in range(kw):  # the waypoint itself outside the obstacles
-            g.append(_outside(w[0], w[1], wp_cells[4 * k:4 * k + 4]))
+            g.append(smooth_cell_distance(w[0], w[1], wp_cells[4 * k:4 * k + 4]))
             lbg.append(0.0)
             ubg.append(math.inf)
         for j in range(H):
-            c, sn = ca.cos(th), ca.sin(th)
-            dx, dy = w[0] - px, w[1] - py
-            v = ca.fmin(ca.fmax(s.linear_gain * (dx * c + dy * sn), -s.v_max), s.v_max)
-            om = ca.fmin(ca.fmax(s.angular_gain * (dy * c - dx * sn), -s.omega_max),
-                         s.omega_max)
-            px = px + s.dt * v * c
-            py = py + s.dt * v * sn
-            th = th + s.dt * om
+            px, py, th = lyapunov_step(px, py, th, w, dt=s.dt, linear_gain=s.linear_gain,
+                                       angular_gain=s.angular_gain, v_max=s.v_max,
+                                       omega_max=s.omega_max)
             for a in range(m):
                 k0 = 2 * (j * m + a)
                 g.append((px - others[k0]) ** 2 + (py - others[k0 + 1]) ** 2)
                 lbg.append(s.barrier_margin**2)
                 ubg.append(math.inf)
             for k in range(kr):
-                g.append(_outside(px, py, roll_cells[4 * k:4 * k + 4]))
+                g.append(smooth_cell_distance(px, py, roll_cells[4 * k:4 * k + 4]))
                 lbg.append(0.0)
                 ubg.append(math.inf)
             if s.workspace:
@@ -371,14 +416,8 @@ class RefinementNLP:
         lbg.append(s.r_min**2)
         ubg.append(s.r_max**2)
 
-        # S on the window: bilinear interpolation written as a tensor product of hat functions,
-        # S(w) = sum_ij V[j, i] hat(u - i) hat(v - j), hat(t) = max(0, 1 - |t|), exact on a
-        # uniform lattice for (u, v) inside the window (the box bounds keep w there)
-        u = (w[0] - origin[0]) / hx
-        vv = (w[1] - origin[1]) / hy
-        hat_u = ca.vertcat(*[ca.fmax(0, 1 - ca.fabs(u - i)) for i in range(wx)])
-        hat_v = ca.vertcat(*[ca.fmax(0, 1 - ca.fabs(vv - j)) for j in range(wy)])
-        objective = ca.dot(hat_v, ca.mtimes(ca.reshape(coef, wx, wy).T, hat_u))
+        # S on the window (the box bounds keep w inside it)
+        objective = window_objective(w, origin, coef, s.window, s.spacing)
 
         data = ca.vertcat(state, others, wp_cells, roll_cells)
         self._n_data = data.numel()
@@ -409,16 +448,9 @@ class RefinementNLP:
 
     def _window(self, problem: WaypointProblem) -> tuple[np.ndarray, np.ndarray]:
         """Origin and values of the lattice window that covers :meth:`box`."""
-        f = problem.field
-        wx, wy = self.structure.window
-        hx, hy = self.structure.spacing
         lo, hi = self.box(problem)
-        i0 = min(max(math.floor((lo[0] - f.xs[0]) / hx), 0), f.xs.size - wx)
-        j0 = min(max(math.floor((lo[1] - f.ys[0]) / hy), 0), f.ys.size - wy)
-        if f.xs[i0 + wx - 1] < hi[0] or f.ys[j0 + wy - 1] < hi[1]:  # cannot happen (see shape)
-            raise RuntimeError("lattice window does not cover the waypoint box")
-        return (np.array([f.xs[i0], f.ys[j0]]),
-                np.asarray(f.values[j0:j0 + wy, i0:i0 + wx], dtype=float))
+        return lattice_window(problem.field, self.structure.window, self.structure.spacing,
+                              lo, hi)
 
     def box(self, problem: WaypointProblem) -> tuple[np.ndarray, np.ndarray]:
         """``(lbx, ubx)``: the annulus' bounding square clipped to ``W`` (IPOPT stays inside)."""
