@@ -11,8 +11,9 @@ Paper Section III-B (Theorem 3) and IV-C. The main entry points:
 * :func:`validate` — check a certificate on fresh environments (the paper's Fig. 4), one
   :class:`ValidationResult`; :func:`validate_many` — several certificates on shared
   environments;
-* :func:`reference_optimum` — the reference ``J*`` of one MPC problem (samples, rim grid, IPOPT
-  refinement with CasADi, exact local search) and :func:`dense_check` for its quality.
+* :func:`reference_optimum` — the reference ``J*`` of one MPC problem (samples, rim grid, exact
+  local search and polish, IPOPT refinement with CasADi where a candidate still descends, a
+  follow-up search) and :func:`dense_check` for its quality.
 
 Parallelism is one argument, ``workers``: an int (a process pool; 1 = in-process, -1 = every
 CPU) or any :class:`concurrent.futures.Executor` (:class:`DaskExecutor` for a Dask cluster).

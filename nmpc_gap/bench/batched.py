@@ -100,26 +100,36 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
     batches = roll.pop("recorded")
     batched = PercentileMPC(MPCConfig(), rng=seed + 1)
     looped = PercentileMPC(MPCConfig(), rng=seed + 1)
+    if batches:  # compile (or load) the threaded kernel outside the timing
+        PercentileMPC(MPCConfig(), rng=0, batch_parallel=True).act(*batches[0])
+    threaded = PercentileMPC(MPCConfig(), rng=seed + 1, batch_parallel=True)
     clock = time.perf_counter
     t_batch: list[float] = []
     t_loop: list[float] = []
+    t_threads: list[float] = []
     same = True
     for i, (obs, info) in enumerate(batches):
         singles = split_batch(obs, info, NUM_ENVS)
         for r in range(repeats):
-            order = (0, 1) if (i + r) % 2 == 0 else (1, 0)  # alternate who goes first
+            order = (0, 1, 2) if (i + r) % 2 == 0 else (2, 1, 0)  # alternate who goes first
             for which in order:
                 t0 = clock()
                 if which == 0:
                     a_batch = batched.act(obs, info)
                     t_batch.append(clock() - t0)
-                else:
+                elif which == 1:
                     a_loop = np.array([looped.act(o, f) for o, f in singles])
                     t_loop.append(clock() - t0)
-            same &= bool(np.array_equal(a_batch, a_loop))
+                else:
+                    a_threads = threaded.act(obs, info)
+                    t_threads.append(clock() - t0)
+            same &= bool(np.array_equal(a_batch, a_loop) and np.array_equal(a_threads, a_loop))
     tb = np.array(t_batch) * 1e3 / NUM_ENVS
     tl = np.array(t_loop) * 1e3 / NUM_ENVS
+    tt = np.array(t_threads) * 1e3 / NUM_ENVS
     return {
+        "threads_per_robot_ms": float(np.median(tt)),
+        "threads_ratio": float(np.median(tl) / np.median(tt)),
         "num_envs": NUM_ENVS,
         "n_batches": len(batches),
         "repeats": repeats,
@@ -143,13 +153,17 @@ def report(res: dict[str, Any]) -> str:
         [f"loop of {res['num_envs']} single act()", f"{res['loop_per_robot_ms']:.3f}",
          f"{res['loop_p95_per_robot_ms']:.3f}"],
     ]
+    if "threads_per_robot_ms" in res:
+        rows.insert(1, ["one act() on the batch, batch_parallel=True (numba's threads)",
+                        f"{res['threads_per_robot_ms']:.3f}", "-"])
     ro = res["rollout"]
     return (
         f"Batched robots: {res['n_batches']} recorded batched observations of a "
         f"make_vec({res['num_envs']}) rollout, each timed {res['repeats']}x.\n\n"
         + markdown_table(["controller", "per-robot median (ms)", "per-robot p95 (ms)"], rows)
         + f"\n\nLoop over batched: {res['ratio']:.2f}x per robot (target >= {res['target']:g}x:"
-        f" {ok}); same controls from both (same seed): {res['same_controls']}.\n\n"
+        f" {ok}); over the threaded batch: {res.get('threads_ratio', float('nan')):.2f}x; same "
+        f"controls from all (same seed): {res['same_controls']}.\n\n"
         f"make_vec rollout of {res['num_envs']} envs for {ro['steps']} steps driven by the "
         f"batched act: {ro['robot_steps_per_s']:.0f} robot-steps/s (act alone "
         f"{ro['act_robot_steps_per_s']:.0f}/s, env.step alone {ro['env_robot_steps_per_s']:.0f}"

@@ -183,7 +183,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--reference-samples", type=int, default=2000,
                    help="uniform samples of the reference search (default 2000, the paper's)")
     p.add_argument("--top-k", type=int, default=5,
-                   help="IPOPT refinements per environment (default 5)")
+                   help="most IPOPT refinements per environment, run only from local-search "
+                   "results still descending (default 5)")
     p.add_argument("--sign-key", type=Path, default=None, metavar="FILE",
                    help="sign each certificate: an Ed25519 PEM private key (openssl genpkey "
                    "-algorithm ed25519) or an HMAC-SHA256 key file (raw bytes or hex)")

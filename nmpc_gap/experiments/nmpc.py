@@ -202,7 +202,8 @@ def _tight_markdown(config: NMPCConfig, rows: list[dict[str, Any]], seconds: flo
         f"The k-th largest of R = {config.tight_environments} gaps, k the largest rank with "
         f"P[Bin(R, {config.epsilon}) >= k] >= {config.tight_confidence} "
         f"(`nmpc-gap calibrate --environments {config.tight_environments} --samples "
-        f"{' '.join(str(n) for n in config.n_samples)} --confidence {config.tight_confidence}`; "
+        f"{' '.join(str(n) for n in config.n_samples)} --confidence {config.tight_confidence}"
+        f"{'' if config.line_of_sight else ' --problem paper'}`; "
         f"{seconds:.0f} s), against the same validation gaps.",
         "",
         reporting.markdown_table(["N_p", "R", "rank k", "certified bound (m)", "confidence",
@@ -236,8 +237,11 @@ def _markdown(config: NMPCConfig, table: list[list[Any]], covered: bool,
             f"R = {config.n_environments} environments drawn with `sample_scene` (the "
             f"distribution of `env.reset`), epsilon = {config.epsilon}, start-pose problems "
             f"(the paper's setting); validation on {config.n_validation} fresh environments "
-            "with a seed disjoint from calibration. Reference optimum: best of 2000 samples and "
-            "a rim grid, IPOPT from the top-5 distinct candidates, exact-J local search (see "
+            "with a seed disjoint from calibration. Problem: "
+            + ("the package default (line-of-sight rule)" if config.line_of_sight
+               else "the paper's (eq. NMPC-B, `--problem paper`)")
+            + ". Reference optimum: best of 2000 samples and a rim grid, exact-J local search "
+            "and polish, IPOPT from the candidates still descending (see "
             "`nmpc_gap.calibration.reference`). Figure: `nmpc.png`; certificates: "
             "`nmpc_certificates/`.",
             "",

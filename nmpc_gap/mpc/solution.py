@@ -64,14 +64,21 @@ class MPCSolution:
         """A step's record: a fallback when not ``feasible``; the bound, ``epsilon`` and
         ``confidence`` of ``certificate`` when one is attached."""
         cert = certificate
-        return cls(
-            waypoint=decision,
-            control=control,
-            cost=cost,
-            feasible=feasible,
-            fallback=not feasible,
-            result=result,
-            gap_bound=None if cert is None else cert.bound,
-            epsilon=None if cert is None else cert.epsilon,
-            confidence=None if cert is None else cert.confidence,
-        )
+        fields = {
+            "waypoint": decision,
+            "control": control,
+            "cost": cost,
+            "feasible": feasible,
+            "fallback": not feasible,
+            "result": result,
+            "gap_bound": None if cert is None else cert.bound,
+            "epsilon": None if cert is None else cert.epsilon,
+            "confidence": None if cert is None else cert.confidence,
+        }
+        if cls is not MPCSolution:  # a subclass may check its fields in __post_init__
+            return cls(**fields)
+        # the hot path of every MPC step: the frozen dataclass filled in one dict update
+        # (the instance cls(**fields) would be, without nine object.__setattr__ calls)
+        sol = object.__new__(cls)
+        sol.__dict__.update(fields)
+        return sol

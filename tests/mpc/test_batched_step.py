@@ -75,3 +75,17 @@ def test_act_on_a_vector_env_equals_a_loop_of_single_acts():
         np.testing.assert_array_equal(ca, cb)
         obs, _, _, _, info = vec.step(ca)
     vec.close()
+
+
+def test_a_step_record_is_the_dataclass_it_would_be():
+    import dataclasses
+
+    from nmpc_gap.mpc.solution import MPCSolution
+
+    sol = PercentileMPC(rng=0).solve(sample_scene(0).agent, sample_scene(0))
+    fields = {f.name: getattr(sol, f.name) for f in dataclasses.fields(MPCSolution)}
+    built = MPCSolution(**fields)
+    assert vars(sol).keys() == vars(built).keys()
+    assert all(getattr(sol, k) is getattr(built, k) for k in fields)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sol.cost = 1.0
