@@ -272,7 +272,9 @@ class PercentileMPC:
         same draws, tested); with the numba kernel the per-robot set-up is done once for the
         batch. ``scenes`` is one scene for every robot or one per robot; ``others`` /
         ``others_velocity`` one entry per robot (None: the scene's others, at rest).
-        ``last_solution`` becomes the last robot's.
+        ``last_solution`` becomes the last robot's. Like :meth:`solve` (which shares the
+        controller's generator), one controller must not be stepped from two threads at once:
+        the batch also keeps its stacked arrays on the controller; use one per thread.
         """
         X = np.asarray(states, dtype=float)
         if X.ndim != 2 or X.shape[1] != 3:
