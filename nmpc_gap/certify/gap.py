@@ -460,27 +460,8 @@ def certified_minimize(
     outer = max(v_max - d_max, d_min - v_min)
     bound = (outer if outer >= d_max - d_min
              else max_variance(values, v_min, v_max, d, d_min, d_max))
-    cert = _new(GapCertificate)  # _certificate, inlined
-    cert.__dict__.update(
-        bound=bound,
-        epsilon=epsilon,
-        confidence=confidence_unchecked(n_v, epsilon),
-        n_samples=n_v,
-        subset_size=d.shape[0],
-        subset_rule=subset_rule,
-        subset_fraction=subset,
-        solution_cost=result.cost,
-        n_percentile_samples=n_p,
-        samples=verify,
-        values=values,
-        subset_values=d,
-        p_hat=None,
-        p_lower=None,
-        p_confidence=None,
-        reference_value=None,
-        fairness_samples=None,
-    )
-    return result, cert
+    return result, _certificate(bound, epsilon, n_v, d, subset_rule, subset, result, verify,
+                                values)
 
 
 def bound_gap_batch(
