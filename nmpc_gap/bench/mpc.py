@@ -53,6 +53,8 @@ PROBLEM = MPCConfig(line_of_sight=False)
 IPOPT NMPC and do-mpc cannot state the package default's line-of-sight rule, which is timed in
 its own row (:data:`LINE_OF_SIGHT`)."""
 LINE_OF_SIGHT = "line-of-sight"
+PASSES = 5
+"""Passes of our controllers over the states (each state's time: the median of its passes)."""
 MPPI = "pytorch_mppi"
 
 
@@ -177,20 +179,29 @@ def run(*, quick: bool = False, n_episodes: int = 5, seed: int = 0) -> dict[str,
     prev_scene = None
     clock = time.perf_counter
     # each controller over all states in turn (its steady state, as in a closed loop), the
-    # same generator seed per state: identical samples for the kernels
+    # same generator seed per state: identical samples for the kernels. A pass of ours over
+    # the states lasts well under a second, so a burst of the machine's noise can move its
+    # median: PASSES passes, each state's time the median of its passes (the same answers)
     last: dict[str, list[np.ndarray]] = {k: [] for k in rows}
+    passes = 1 if quick else PASSES
     for k in rows:
-        for i, (scene, state, positions) in enumerate(states):
-            g = np.random.default_rng(i)  # made outside the timed call
-            if k == GENERIC:
-                t0 = clock()
-                sol = generic[scene].solve(state, rng=g, params={"others": positions})
-            else:
-                t0 = clock()
-                sol = mpcs[k].solve(state, scene, positions, rng=g)
-            times[k].append(clock() - t0)
-            costs[k].append(sol.cost)
-            last[k].append(sol.result.costs)
+        per_pass = []
+        for r in range(passes):
+            seconds = []
+            for i, (scene, state, positions) in enumerate(states):
+                g = np.random.default_rng(i)  # made outside the timed call
+                if k == GENERIC:
+                    t0 = clock()
+                    sol = generic[scene].solve(state, rng=g, params={"others": positions})
+                else:
+                    t0 = clock()
+                    sol = mpcs[k].solve(state, scene, positions, rng=g)
+                seconds.append(clock() - t0)
+                if r == 0:
+                    costs[k].append(sol.cost)
+                    last[k].append(sol.result.costs)
+            per_pass.append(seconds)
+        times[k] = list(np.median(np.array(per_pass), axis=0))
     generic_identical = all(np.array_equal(a, b) for a, b in zip(last[GENERIC], last["numpy"],
                                                                   strict=True))
     if len(kernels) == 2:
@@ -214,7 +225,8 @@ def run(*, quick: bool = False, n_episodes: int = 5, seed: int = 0) -> dict[str,
         ipopt_cost.append(float(prob.cost(x[None])[0]))
         ipopt_ok.append(bool(r.success))
         warm, prev_scene = x, scene
-    res: dict[str, Any] = {"n_states": len(states), "kernels": {}, "machine": machine_info()}
+    res: dict[str, Any] = {"n_states": len(states), "kernels": {}, "machine": machine_info(),
+                           "passes": passes}
     for k in rows:
         t = np.array(times[k]) * 1e3
         res["kernels"][k] = {
@@ -300,7 +312,8 @@ def report(res: dict[str, Any]) -> str:
     m = res["machine"]
     return (
         f"MPC step latency on {res['n_states']} closed-loop states (N_p = 300, horizon 5), "
-        "all controllers side by side in one run (medians and ratios of the same run), on the "
+        f"all controllers side by side in one run (medians and ratios of the same run; ours: "
+        f"each state's median over {res.get('passes', 1)} passes), on the "
         "paper's problem (eq. NMPC-B: the IPOPT NLPs cannot state the line-of-sight rule, "
         "whose row is the package default's timing on the same states).\n\n"
         + markdown_table(["controller", "median (ms)", "p95 (ms)", "mean J", "violations",
