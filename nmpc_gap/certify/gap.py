@@ -418,10 +418,8 @@ def certified_minimize(
     >>> bool(cert.bound >= res.cost - 0.0), round(cert.confidence, 3)
     (True, 0.951)
     """
-    if (type(n_samples) is int and n_samples >= 1 and type(n_verify) is int and n_verify >= 1
-            and type(subset) is float and 0.0 < subset < 1.0 and type(epsilon) is float
-            and 0.0 < epsilon < 1.0 and subset_rule in SUBSET_RULES
-            and nan_policy in NAN_POLICIES):  # _plain_args, inlined: nothing to convert
+    if type(n_samples) is int and n_samples >= 1 and _plain_args(
+            subset, subset_rule, epsilon, n_verify, nan_policy):  # nothing to convert
         n_p, n_v = n_samples, n_verify
     else:
         n_p = check_positive_int("n_samples", n_samples)
@@ -447,19 +445,10 @@ def certified_minimize(
     else:
         costs = check_costs(costs, n_p, nan_policy=nan_policy)
         d, d_min, d_max = subset_extremes(costs, subset, subset_rule, g)
-    if tie_break is None:  # result_from_costs, inlined
-        i = int(costs.argmin())
-        result = _new(PercentileResult)
-        result.__dict__.update(x=samples[i], cost=float(costs[i]), index=i, samples=samples,
-                               costs=costs, n_samples=n_p)
-    else:
-        result = result_from_costs(samples, costs, tie_break)
+    result = result_from_costs(samples, costs, tie_break)
     verify = drawn[n_p:]
     values, v_min, v_max = _checked_extremes(cost(verify), n_v, nan_policy)
-    # max_variance's exact shortcut, inlined (the usual case); otherwise max_variance decides
-    outer = max(v_max - d_max, d_min - v_min)
-    bound = (outer if outer >= d_max - d_min
-             else max_variance(values, v_min, v_max, d, d_min, d_max))
+    bound = max_variance(values, v_min, v_max, d, d_min, d_max)
     return result, _certificate(bound, epsilon, n_v, d, subset_rule, subset, result, verify,
                                 values)
 
