@@ -19,7 +19,8 @@ import numpy as np
 
 from nmpc_gap.arena.scene import Scene
 
-__all__ = ["observation_batch_size", "scene_from_observation", "split_batch"]
+__all__ = ["observation_batch_size", "scene_from_observation", "split_batch", "batch_inputs",
+           "info_column"]
 
 NEEDS = ("act needs the environment's observation: a dict with keys 'agent', 'others', "
          "'obstacles' and 'goals' (info, optional, may add 'scene' and the exact state)")
@@ -74,23 +75,28 @@ def observation_batch_size(observation: Mapping[str, Any]) -> int | None:
                      f"shape {agent}")
 
 
+def info_column(info: Mapping[str, Any], key: str, size: int) -> tuple[Any, np.ndarray]:
+    """``(values, present)`` of a vector env's ``info[key]``: ``present[i]`` where robot ``i``
+    has the key (its ``"_key"`` mask, if any, is True); nothing present unless ``info[key]``
+    has one entry per robot."""
+    v = info.get(key)
+    if v is None or np.ndim(v) < 1 or len(v) != size:
+        return None, np.zeros(size, dtype=bool)
+    mask = info.get(f"_{key}")
+    return v, np.ones(size, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+
+
 def split_batch(
     observation: Mapping[str, Any], info: Mapping[str, Any] | None, size: int
 ) -> list[tuple[dict[str, Any], dict[str, Any]]]:
     """Per-robot ``(observation, info)`` pairs of a batched observation and vector-env ``info``
-    (a key is kept for robot ``i`` where its ``"_key"`` mask, if any, is True)."""
-    out = []
+    (a key is kept for robot ``i`` where :func:`info_column` says it is present)."""
     info = {} if info is None else info
+    columns = [(k, *info_column(info, k, size)) for k in info if not k.startswith("_")]
+    out = []
     for i in range(size):
         obs_i = {k: v[i] for k, v in observation.items()}
-        info_i = {}
-        for k, v in info.items():
-            if k.startswith("_"):
-                continue
-            mask = info.get(f"_{k}")
-            if (mask is None or bool(mask[i])) and np.ndim(v) >= 1 and len(v) == size:
-                info_i[k] = v[i]
-        out.append((obs_i, info_i))
+        out.append((obs_i, {k: v[i] for k, v, present in columns if present[i]}))
     return out
 
 
@@ -104,11 +110,7 @@ def batch_inputs(
     info = {} if info is None else info
 
     def column(key: str) -> tuple[Any, np.ndarray]:
-        v = info.get(key)
-        if v is None or np.ndim(v) < 1 or len(v) != size:
-            return None, np.zeros(size, dtype=bool)
-        mask = info.get(f"_{key}")
-        return v, np.ones(size, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        return info_column(info, key, size)
 
     try:
         agent, others = observation["agent"], observation["others"]
