@@ -27,10 +27,10 @@ from nmpc_gap.arena.waypoint_config import MPCConfig
 from nmpc_gap.arena.waypoint_problem import (
     Layout,
     WaypointProblem,
-    check_positions,
     fill_clipped,
     kernel_params,
     numba_kernels,
+    predicted_others,
     scene_layout,
 )
 
@@ -130,27 +130,14 @@ class BatchStep:
         at rest, else the horizon), padded with far-away agents; checked as
         :class:`WaypointProblem` checks them."""
         c = self.config
-        rows = [check_positions("others", s.other_positions if o is None else o)
-                for s, o in zip(scenes, others, strict=True)]
-        moving: list[np.ndarray | None] = [None] * len(rows)
-        if c.others_prediction == "constant_velocity":
-            for b, v in enumerate(vels):
-                if v is None:
-                    continue
-                vel = check_positions("others_velocity", v)
-                if vel.shape != rows[b].shape:
-                    raise ValueError(f"others_velocity must have shape {rows[b].shape}, got "
-                                     f"{vel.shape}")
-                if vel.any():
-                    moving[b] = vel
+        pairs = [predicted_others(c, s.other_positions if o is None else o, v)
+                 for s, o, v in zip(scenes, others, vels, strict=True)]
+        rows = [p for p, _ in pairs]
+        moving = [t for _, t in pairs]
         steps = c.horizon if any(v is not None for v in moving) else 1
         out = np.full((len(rows), steps, max(max(o.shape[0] for o in rows), 1), 2), FAR)
-        dt_steps = c.dt * np.arange(1, c.horizon + 1)
         for b, o in enumerate(rows):
-            m = o.shape[0]
-            vel = moving[b]
-            # the same arithmetic as WaypointProblem's others_trajectory
-            out[b, :, :m] = o if vel is None else o + dt_steps[:, None, None] * vel
+            out[b, :, :o.shape[0]] = o if moving[b] is None else moving[b]
         return out
 
     def _stack(self, layouts: list[Layout]) -> None:

@@ -27,8 +27,8 @@ from nmpc_gap.arena.waypoint_config import MPCConfig
 from nmpc_gap.certify.spaces import Annulus
 
 __all__ = ["WaypointProblem", "Kernels", "numba_kernels", "check_positions", "KERNELS",
-           "goal_distance2", "unicycle_control", "fill_clipped", "kernel_params", "Layout",
-           "scene_layout"]
+           "goal_distance2", "unicycle_control", "fill_clipped", "predicted_others",
+           "kernel_params", "Layout", "scene_layout"]
 
 KERNELS = ("auto", "numpy", "numba")
 _NO_UNIFORMS = np.empty((2, 0))
@@ -171,6 +171,24 @@ def unicycle_control(config: MPCConfig, state: np.ndarray, waypoint: Any) -> tup
     return min(max(v, _V_LOW), _V_HIGH), min(max(omega, _W_LOW), _W_HIGH)
 
 
+def predicted_others(config: MPCConfig, others: Any, others_velocity: Any
+                     ) -> tuple[np.ndarray, np.ndarray | None]:
+    """``(positions (m, 2), trajectory)`` of the uncontrolled agents, checked: the trajectory
+    ``(H, m, 2)`` at rollout steps 1..H under ``others_prediction="constant_velocity"`` with a
+    non-zero velocity, else None (predicted at rest)."""
+    positions = check_positions("others", others)
+    if config.others_prediction != "constant_velocity" or others_velocity is None:
+        return positions, None
+    m = positions.shape[0]
+    vel = check_positions("others_velocity", others_velocity)
+    if vel.shape != (m, 2):
+        raise ValueError(f"others_velocity must have shape ({m}, 2), got {vel.shape}")
+    if not vel.any():
+        return positions, None
+    steps = config.dt * np.arange(1, config.horizon + 1)
+    return positions, positions + steps[:, None, None] * vel
+
+
 def fill_clipped(kernels: Kernels, W: np.ndarray, params: np.ndarray,
                  rng: np.random.Generator) -> None:
     """:meth:`Annulus.sample <nmpc_gap.certify.spaces.Annulus.sample>` of a clipped annulus
@@ -261,22 +279,13 @@ class WaypointProblem:
         self.scene = scene
         self.config = config if config is not None else MPCConfig()
         self.state = _pose("state", state)
-        self.others = check_positions("others", scene.other_positions if others is None else others)
         c = self.config
-        m = self.others.shape[0]
-        moving = False
-        if c.others_prediction == "constant_velocity" and others_velocity is not None:
-            vel = check_positions("others_velocity", others_velocity)
-            if vel.shape != (m, 2):
-                raise ValueError(f"others_velocity must have shape ({m}, 2), got {vel.shape}")
-            moving = bool(vel.any())
-        if moving:
-            steps = c.dt * np.arange(1, c.horizon + 1)
-            self._trajectory = self.others + steps[:, None, None] * vel
+        self.others, self._trajectory = predicted_others(
+            c, scene.other_positions if others is None else others, others_velocity)
+        if self._trajectory is not None:
             self._others_at = self._trajectory[:, None]
             self._others_kernel = self._trajectory
         else:  # at rest: every step sees the current positions
-            self._trajectory = None
             self._others_at = self.others  # (m, 2) broadcasts against every rollout step
             self._others_kernel = self.others[None]  # (1, m, 2): the kernels' "at rest"
         x, y = self.state[0], self.state[1]
