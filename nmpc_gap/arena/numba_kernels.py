@@ -312,8 +312,96 @@ def step_costs(
     lattice_values(W, ok, grid, values, fill, costs)
 
 
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _choose(W: np.ndarray, costs: np.ndarray, centres: np.ndarray) -> int:
+    """:func:`~nmpc_gap.certify.percentile.select_best` with the goal tie-break
+    (:func:`~nmpc_gap.arena.waypoint_problem.goal_distance2`): the first lowest cost; among
+    exact ties the first lowest squared distance to the nearest of ``centres`` (k >= 1, 2).
+    -1 when a cost is not finite (the caller then raises as ``check_costs`` does)."""
+    n = costs.shape[0]
+    best = 0
+    low = costs[0]
+    for i in range(n):
+        if not math.isfinite(costs[i]):
+            return -1
+        if costs[i] < low:
+            low = costs[i]
+            best = i
+    tied = 0
+    for i in range(n):
+        if costs[i] == low:
+            tied += 1
+    if tied < 2:
+        return best
+    best = -1
+    best_score = math.inf
+    for i in range(n):
+        if costs[i] != low:
+            continue
+        score = math.inf
+        for k in range(centres.shape[0]):
+            dx = W[i, 0] - centres[k, 0]
+            dy = W[i, 1] - centres[k, 1]
+            d2 = dx * dx + dy * dy
+            if d2 < score:
+                score = d2
+        if best < 0 or score < best_score:
+            best_score = score
+            best = i
+    return best
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _first_control(params: np.ndarray, wx: float, wy: float, limits: np.ndarray,
+                   out: np.ndarray) -> None:
+    """:func:`~nmpc_gap.arena.waypoint_problem.unicycle_control`: ``U(x_k, w)`` clipped to
+    ``limits`` (v_low, v_high, omega_low, omega_high), the same arithmetic."""
+    dx = wx - params[0]
+    dy = wy - params[1]
+    c = math.cos(params[2])
+    s = math.sin(params[2])
+    v = (dx * c + dy * s) * params[5]
+    om = (dy * c - dx * s) * params[6]
+    out[0] = min(max(v, limits[0]), limits[1])
+    out[1] = min(max(om, limits[2]), limits[3])
+
+
 @numba.njit(cache=True, fastmath=False, nogil=True)
-def batch_step_costs(
+def step_choose(
+    U: np.ndarray, W: np.ndarray, params: np.ndarray, others: np.ndarray, pad: np.ndarray,
+    boxes: np.ndarray, grid: np.ndarray, values: np.ndarray, fill: float,
+    centres: np.ndarray,  # (k >= 1, 2) goal-cell centres (the tie-break)
+    limits: np.ndarray,  # (4,) v_low, v_high, omega_low, omega_high
+    ok: np.ndarray, costs: np.ndarray,
+    control: np.ndarray,  # (2,) out: U(x_k, w*) when w* is feasible (cost < fill)
+) -> int:
+    """One whole MPC step: :func:`step_costs`, then the chosen sample's index (:func:`_choose`;
+    -1 for a non-finite cost) and, when it is feasible, its control (:func:`_first_control`)."""
+    step_costs(U, W, params, others, pad, boxes, grid, values, fill, ok, costs)
+    best = _choose(W, costs, centres)
+    if best >= 0 and costs[best] < fill:
+        _first_control(params, W[best, 0], W[best, 1], limits, control)
+    return best
+
+
+@numba.njit(cache=True, fastmath=False, inline="always")
+def _robot_step(
+    b: int, U: np.ndarray, W: np.ndarray, ring: np.ndarray, params: np.ndarray,
+    others: np.ndarray, pads: np.ndarray, boxes: np.ndarray, n_boxes: np.ndarray,
+    grids: np.ndarray, values: np.ndarray, fill: float, centres: np.ndarray,
+    n_centres: np.ndarray, limits: np.ndarray, ok: np.ndarray, costs: np.ndarray,
+    best: np.ndarray, controls: np.ndarray,
+) -> None:
+    """Row ``b`` of :func:`batch_step_choose`."""
+    if ring[b]:
+        ring_points(U[b], params[b], W[b])
+    best[b] = step_choose(U[b, :, :0], W[b], params[b], others[b], pads[b],
+                          boxes[b, :n_boxes[b]], grids[b], values[b], fill,
+                          centres[b, :n_centres[b]], limits, ok[b], costs[b], controls[b])
+
+
+@numba.njit(cache=True, fastmath=False, nogil=True)
+def batch_step_choose(
     U: np.ndarray,  # (B, 2, n) uniforms (rows with ring[b] False are ignored)
     W: np.ndarray,  # (B, n, 2) waypoints: filled from U where ring[b]
     ring: np.ndarray,  # (B,) bool: robot b's annulus is unclipped (draw it from U[b])
@@ -325,29 +413,30 @@ def batch_step_costs(
     grids: np.ndarray,  # (B, 6)
     values: np.ndarray,  # (B, ny, nx)
     fill: float,
+    centres: np.ndarray,  # (B, g, 2), robot b's first n_centres[b] (>= 1) rows
+    n_centres: np.ndarray,  # (B,) int
+    limits: np.ndarray,  # (4,), as step_choose
     ok: np.ndarray,  # (B, n) bool out
     costs: np.ndarray,  # (B, n) float out
+    best: np.ndarray,  # (B,) int out: step_choose's index
+    controls: np.ndarray,  # (B, 2) out: step_choose's control
 ) -> None:
-    """:func:`step_costs` for ``B`` robots in one call (robot ``b`` is row ``b``)."""
-    empty = np.empty((2, 0))
+    """:func:`step_choose` for ``B`` robots in one call (robot ``b`` is row ``b``)."""
     for b in range(W.shape[0]):
-        if ring[b]:
-            ring_points(U[b], params[b], W[b])
-        step_costs(empty, W[b], params[b], others[b], pads[b], boxes[b, :n_boxes[b]],
-                   grids[b], values[b], fill, ok[b], costs[b])
+        _robot_step(b, U, W, ring, params, others, pads, boxes, n_boxes, grids, values, fill,
+                    centres, n_centres, limits, ok, costs, best, controls)
 
 
 @numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)
-def batch_step_costs_parallel(
+def batch_step_choose_parallel(
     U: np.ndarray, W: np.ndarray, ring: np.ndarray, params: np.ndarray, others: np.ndarray,
     pads: np.ndarray, boxes: np.ndarray, n_boxes: np.ndarray, grids: np.ndarray,
-    values: np.ndarray, fill: float, ok: np.ndarray, costs: np.ndarray,
+    values: np.ndarray, fill: float, centres: np.ndarray, n_centres: np.ndarray,
+    limits: np.ndarray, ok: np.ndarray, costs: np.ndarray, best: np.ndarray,
+    controls: np.ndarray,
 ) -> None:
-    """:func:`batch_step_costs` with the robots spread over numba's threads
+    """:func:`batch_step_choose` with the robots spread over numba's threads
     (``numba.set_num_threads``); the same numbers."""
-    empty = np.empty((2, 0))
     for b in numba.prange(W.shape[0]):
-        if ring[b]:
-            ring_points(U[b], params[b], W[b])
-        step_costs(empty, W[b], params[b], others[b], pads[b], boxes[b, :n_boxes[b]],
-                   grids[b], values[b], fill, ok[b], costs[b])
+        _robot_step(b, U, W, ring, params, others, pads, boxes, n_boxes, grids, values, fill,
+                    centres, n_centres, limits, ok, costs, best, controls)

@@ -38,7 +38,6 @@ The same problem as a generic :class:`~nmpc_gap.SamplingMPC`: :mod:`.waypoint_sa
 
 from __future__ import annotations
 
-import functools
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -59,12 +58,12 @@ from nmpc_gap.arena.waypoint_batch import BatchStep
 from nmpc_gap.arena.waypoint_config import PREDICTIONS, MPCConfig
 from nmpc_gap.arena.waypoint_problem import (
     WaypointProblem,
-    goal_distance2,
     numba_kernels,
     unicycle_control,
 )
+from nmpc_gap.arena.waypoint_step import CompiledStep, step_kernel
 from nmpc_gap.certify._validation import as_generator, check_costs
-from nmpc_gap.certify.percentile import result_from_costs, select_best
+from nmpc_gap.certify.percentile import result_at, result_from_costs, select_best
 from nmpc_gap.mpc.certificate import CalibrationCertificate, KeySource, config_hash
 from nmpc_gap.mpc.family import check_attachable
 from nmpc_gap.mpc.solution import MPCSolution
@@ -120,7 +119,7 @@ class PercentileMPC:
             raise TypeError(f"config must be an MPCConfig, got {type(self.config).__name__}")
         self._rng = as_generator(self.rng)
         self.last_solution: MPCSolution | None = None
-        self._batch = BatchStep(self.config)  # the batched step and its stacked arrays
+        self._steps: tuple[MPCConfig, str, CompiledStep | None, BatchStep] | None = None
         if self.certificate is not None:
             self.attach(self.certificate)
 
@@ -173,6 +172,17 @@ class PercentileMPC:
         return mpc
 
     # ------------------------------------------------------------------ solving
+    def _fast_steps(self) -> tuple[CompiledStep | None, BatchStep]:
+        """The compiled single step (None: the problem object's path) and the batched step of
+        the current ``config`` and ``kernel`` (rebuilt when either is reassigned)."""
+        st = self._steps
+        if st is None or st[0] is not self.config or st[1] != self.kernel:
+            compiled = CompiledStep(self.config) if (
+                self.kernel in ("auto", "numba") and step_kernel() is not None
+                and type(self).problem is PercentileMPC.problem) else None
+            st = self._steps = (self.config, self.kernel, compiled, BatchStep(self.config))
+        return st[2], st[3]
+
     def problem(
         self, state: Any, scene: Scene, others: Any = None, *, others_velocity: Any = None
     ) -> WaypointProblem:
@@ -197,17 +207,29 @@ class PercentileMPC:
         :func:`~nmpc_gap.certify._validation.check_costs` and
         :func:`~nmpc_gap.certify.percentile.result_from_costs`): the same samples and answer.
         """
-        prob = self.problem(state, scene, others, others_velocity=others_velocity)
         g = self._rng if rng is None else as_generator(rng)
-        n = self.config.n_samples
-        W, costs = prob.sample_costs(n, g)
-        res = result_from_costs(W, check_costs(costs, n), prob.tie_break)
+        compiled = self._fast_steps()[0]
+        step = None if compiled is None else compiled.run(state, scene, others,
+                                                          others_velocity, g)
+        if step is not None:  # the whole step in one compiled call, no problem object
+            pose, W, costs, best, control = step
+            res = result_at(W, costs, best)
+            prob = None
+        else:
+            prob = self.problem(state, scene, others, others_velocity=others_velocity)
+            pose = prob.state
+            n = self.config.n_samples
+            W, costs = prob.sample_costs(n, g)
+            res = result_from_costs(W, check_costs(costs, n), prob.tie_break)
         feasible = res.cost < self.config.infeasible_cost
         if feasible:
             waypoint = res.x
-            control = prob.control(waypoint)
+            if prob is not None:
+                control = prob.control(waypoint)
         else:
-            waypoint = prob.state[:2].copy()
+            if prob is None:
+                prob = self.problem(state, scene, others, others_velocity=others_velocity)
+            waypoint = pose[:2].copy()
             control = np.clip(prob.fallback_control(), U_LOW, U_HIGH)
         sol = MPCSolution.of_step(waypoint, control, res.cost, feasible, res, self.certificate)
         self.last_solution = sol
@@ -303,13 +325,15 @@ class PercentileMPC:
         :class:`~nmpc_gap.arena.waypoint_batch.BatchStep` where it applies, else robot by
         robot; either way the answers of single steps in order."""
         size, n, c = X.shape[0], self.config.n_samples, self.config
-        fast = self.kernel != "numpy" and type(self).problem is PercentileMPC.problem
-        layouts = self._batch.layouts(scenes) if fast and size else None
+        compiled, batch = self._fast_steps()
+        layouts = batch.layouts(scenes) if compiled is not None and size else None
         probs: list[WaypointProblem | None] = [None] * size
-        if layouts is not None:
-            W, costs = self._batch.run(X, scenes, others, vels, g, layouts,
-                                       parallel=self.batch_parallel)
-            ties = [functools.partial(goal_distance2, lay.goal_centres) for lay in layouts]
+        if layouts is not None:  # draw, costs, choice and control in one compiled call
+            W, costs, best, controls = batch.run(X, scenes, others, vels, g, layouts,
+                                                 parallel=self.batch_parallel)
+            if best.min() < 0:  # a non-finite cost: refused as the single step refuses it
+                check_costs(costs.reshape(-1), size * n)
+            lowest = costs[np.arange(size), best]
         else:
             probs = [self.problem(X[i], scenes[i], others[i], others_velocity=vels[i])
                      for i in range(size)]
@@ -317,24 +341,24 @@ class PercentileMPC:
             for k, pk in enumerate(probs):
                 W[k], costs[k] = pk.sample_costs(n, g)
             ties = [pk.tie_break for pk in probs]
-        check_costs(costs.reshape(-1), size * n)
-        best = costs.argmin(axis=1)  # result_from_costs row by row, ties vectorised
-        lowest = costs[np.arange(size), best]
-        for k in np.flatnonzero(np.count_nonzero(costs == lowest[:, None], axis=1) > 1):
-            best[k] = select_best(costs[k], W[k], ties[k])
-        controls = np.empty((size, 2))
-        sols = []
-        for k in range(size):
-            feasible = bool(lowest[k] < c.infeasible_cost)
-            if feasible:
+            check_costs(costs.reshape(-1), size * n)
+            best = costs.argmin(axis=1)  # result_from_costs row by row, ties vectorised
+            lowest = costs[np.arange(size), best]
+            for k in np.flatnonzero(np.count_nonzero(costs == lowest[:, None], axis=1) > 1):
+                best[k] = select_best(costs[k], W[k], ties[k])  # ties: the same lowest
+            controls = np.empty((size, 2))
+            for k in range(size):
                 controls[k] = unicycle_control(c, X[k], W[k, best[k]])
-            else:
-                pk = probs[k] or self.problem(X[k], scenes[k], others[k],
-                                              others_velocity=vels[k])
-                controls[k] = np.clip(pk.fallback_control(), U_LOW, U_HIGH)
-            if solutions:
-                res = result_from_costs(W[k], costs[k], ties[k])
-                waypoint = res.x if feasible else X[k, :2].copy()
-                sols.append(MPCSolution.of_step(waypoint, controls[k].copy(), res.cost, feasible,
-                                                res, self.certificate))
+        feasible = lowest < c.infeasible_cost
+        for k in np.flatnonzero(~feasible):  # no feasible sample: the fallback control
+            pk = probs[k] or self.problem(X[k], scenes[k], others[k], others_velocity=vels[k])
+            controls[k] = np.clip(pk.fallback_control(), U_LOW, U_HIGH)
+        sols = []
+        if solutions:
+            for k in range(size):
+                res = result_at(W[k], costs[k], best[k])
+                ok = bool(feasible[k])
+                waypoint = res.x if ok else X[k, :2].copy()
+                sols.append(MPCSolution.of_step(waypoint, controls[k].copy(), res.cost, ok, res,
+                                                self.certificate))
         return controls, sols

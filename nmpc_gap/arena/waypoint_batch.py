@@ -3,9 +3,10 @@
 vector env's ``act``.
 
 :class:`BatchStep` takes the robots' states, scenes and others, draws every robot's waypoints
-in robot order from one generator (so the draws are those of a loop of single steps) and
-evaluates all of them in one call of :func:`~nmpc_gap.arena.numba_kernels.batch_step_costs`
-(on numba's threads with ``PercentileMPC(batch_parallel=True)``); no per-robot
+in robot order from one generator (so the draws are those of a loop of single steps), then
+evaluates them, chooses each robot's waypoint and computes its control in one call of
+:func:`~nmpc_gap.arena.numba_kernels.batch_step_choose` (on numba's threads with
+``PercentileMPC(batch_parallel=True)``); no per-robot
 :class:`~nmpc_gap.arena.waypoint_problem.WaypointProblem` is built. The per-layout arrays
 (obstacle masks, rectangles, distance lattices) are stacked once and updated only for the
 robots whose layout changed. It covers the built-in model on grid scenes of one grid shape with
@@ -21,18 +22,16 @@ from typing import Any
 import numpy as np
 
 from nmpc_gap.arena.grid import WORKSPACE_HIGH, WORKSPACE_LOW
-from nmpc_gap.arena.kernel_support import kernel_unsupported
 from nmpc_gap.arena.scene import Scene
 from nmpc_gap.arena.waypoint_config import MPCConfig
 from nmpc_gap.arena.waypoint_problem import (
     Layout,
-    WaypointProblem,
     fill_clipped,
     kernel_params,
     numba_kernels,
     predicted_others,
-    scene_layout,
 )
+from nmpc_gap.arena.waypoint_step import LIMITS, SceneLayouts
 
 __all__ = ["BatchStep", "PARALLEL_FROM"]
 
@@ -48,37 +47,35 @@ class BatchStep:
 
     def __init__(self, config: MPCConfig) -> None:
         self.config = config
-        self._scenes: dict[int, tuple[Scene, Layout | None]] = {}
+        self._layouts = SceneLayouts()
         self._rows: list[Layout | None] = []
         self.pads = self.boxes = self.n_boxes = self.grids = self.values = np.empty((0, 0, 0))
+        self.centres = self.n_centres = np.empty((0, 0, 0))
 
     def layouts(self, scenes: Sequence[Any]) -> list[Layout] | None:
-        """Each scene's layout; None unless numba is installed and every scene is a built-in
-        grid scene (:func:`~nmpc_gap.arena.kernel_support.kernel_unsupported`) of one grid
-        shape, i.e. unless :meth:`run` applies."""
-        if numba_kernels() is None or not scenes:
+        """Each scene's layout; None unless every scene has one
+        (:class:`~nmpc_gap.arena.waypoint_step.SceneLayouts`: numba installed, the built-in
+        model on a grid scene with goal cells) and all are of one grid shape, i.e. unless
+        :meth:`run` applies."""
+        if not scenes:
             return None
         out = []
         for scene in scenes:
-            hit = self._scenes.get(id(scene))
-            if hit is None or hit[0] is not scene:
-                if len(self._scenes) > 1024:
-                    self._scenes.clear()
-                ok = isinstance(scene, Scene) and not kernel_unsupported(
-                    WaypointProblem, WaypointProblem, scene)
-                hit = (scene, scene_layout(scene) if ok else None)
-                self._scenes[id(scene)] = hit
-            if hit[1] is None:
+            lay = self._layouts.get(scene)
+            if lay is None:
                 return None
-            out.append(hit[1])
+            out.append(lay)
         shape = out[0].pad.shape
         return out if all(lay.pad.shape == shape for lay in out) else None
 
     def run(self, X: np.ndarray, scenes: Sequence[Scene], others: Sequence[Any],
             vels: Sequence[Any], rng: np.random.Generator, layouts: list[Layout], *,
-            parallel: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """``(W (B, n, 2), costs (B, n))``: what ``WaypointProblem(scenes[b], X[b], others[b],
-        config, others_velocity=vels[b]).sample_costs(n, rng)`` gives robot after robot."""
+            parallel: bool = False
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(W (B, n, 2), costs (B, n), best (B,), controls (B, 2))``: what
+        :class:`~nmpc_gap.arena.waypoint_step.CompiledStep` gives robot after robot (samples,
+        costs, chosen index -- -1 for a non-finite cost -- and the first control, meaningful
+        where the chosen cost is below ``infeasible_cost``)."""
         from nmpc_gap.arena import numba_kernels as nk  # numba is installed (see layouts)
 
         c = self.config
@@ -119,10 +116,13 @@ class BatchStep:
         # only the main thread uses them
         parallel = (parallel and size >= PARALLEL_FROM
                     and threading.current_thread() is threading.main_thread())
-        run = nk.batch_step_costs_parallel if parallel else nk.batch_step_costs
+        best = np.empty(size, dtype=np.int64)
+        controls = np.empty((size, 2))
+        run = nk.batch_step_choose_parallel if parallel else nk.batch_step_choose
         run(U, W, ~clipped, params, agents, self.pads, self.boxes, self.n_boxes, self.grids,
-            self.values, c.infeasible_cost, ok, costs)
-        return W, costs
+            self.values, c.infeasible_cost, self.centres, self.n_centres, LIMITS, ok, costs,
+            best, controls)
+        return W, costs, best, controls
 
     def _others(self, scenes: Sequence[Scene], others: Sequence[Any],
                 vels: Sequence[Any]) -> np.ndarray:
@@ -130,6 +130,11 @@ class BatchStep:
         at rest, else the horizon), padded with far-away agents; checked as
         :class:`WaypointProblem` checks them."""
         c = self.config
+        if c.others_prediction != "constant_velocity" or all(v is None for v in vels):
+            at_rest = _stacked_at_rest([s.other_positions if o is None else o
+                                        for s, o in zip(scenes, others, strict=True)])
+            if at_rest is not None:
+                return at_rest
         pairs = [predicted_others(c, s.other_positions if o is None else o, v)
                  for s, o, v in zip(scenes, others, vels, strict=True)]
         rows = [p for p, _ in pairs]
@@ -143,7 +148,9 @@ class BatchStep:
     def _stack(self, layouts: list[Layout]) -> None:
         """Make row ``b`` of the stacked arrays hold ``layouts[b]`` (changed rows only)."""
         n_max = max(lay.boxes.shape[0] for lay in layouts)
+        g_max = max(lay.goal_centres.shape[0] for lay in layouts)
         if (len(layouts) != len(self._rows) or n_max > self.boxes.shape[1]
+                or g_max > self.centres.shape[1]
                 or layouts[0].pad.shape != self.pads.shape[1:]
                 or layouts[0].field.values.shape != self.values.shape[1:]):
             size = len(layouts)
@@ -152,11 +159,29 @@ class BatchStep:
             self.n_boxes = np.zeros(size, dtype=np.int64)
             self.grids = np.empty((size, 6))
             self.values = np.empty((size, *layouts[0].field.values.shape))
+            self.centres = np.zeros((size, g_max, 2))
+            self.n_centres = np.zeros(size, dtype=np.int64)
             self._rows = [None] * size
         for b, lay in enumerate(layouts):
             if self._rows[b] is not lay:
-                k = lay.boxes.shape[0]
+                k, g = lay.boxes.shape[0], lay.goal_centres.shape[0]
                 self.pads[b], self.n_boxes[b], self.grids[b] = lay.pad, k, lay.lattice
                 self.boxes[b, :k] = lay.boxes
                 self.values[b] = lay.field.values
+                self.centres[b, :g], self.n_centres[b] = lay.goal_centres, g
                 self._rows[b] = lay
+
+
+def _stacked_at_rest(rows: list[Any]) -> np.ndarray | None:
+    """``(B, 1, m, 2)`` of robots whose others are all at rest, in one array operation when
+    every row is a finite ``(m, 2)`` or ``(m, 3)`` array of the same ``m >= 1`` (the usual
+    vector env); None otherwise (then checked robot by robot, with the errors of
+    :func:`~nmpc_gap.arena.waypoint_problem.check_positions`)."""
+    try:
+        stacked = np.asarray(rows, dtype=float)
+    except (TypeError, ValueError):  # ragged or not numbers
+        return None
+    if (stacked.ndim != 3 or stacked.shape[1] == 0 or stacked.shape[2] not in (2, 3)
+            or not np.isfinite(stacked).all()):
+        return None
+    return np.ascontiguousarray(stacked[:, None, :, :2])

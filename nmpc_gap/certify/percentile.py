@@ -28,6 +28,7 @@ __all__ = [
     "PercentileBatch",
     "percentile_minimize",
     "percentile_minimize_batch",
+    "result_at",
     "result_from_costs",
     "sample_rows",
     "select_best",
@@ -130,11 +131,18 @@ def select_best(costs: np.ndarray, samples: np.ndarray, tie_break: CostFunction 
 def result_from_costs(
     samples: np.ndarray, costs: np.ndarray, tie_break: CostFunction | None = None
 ) -> PercentileResult:
-    """The :class:`PercentileResult` of validated ``samples`` and their ``(N_p,)`` costs.
+    """The :class:`PercentileResult` of validated ``samples`` and their ``(N_p,)`` costs."""
+    i = int(costs.argmin()) if tie_break is None else select_best(costs, samples, tie_break)
+    return result_at(samples, costs, i)
+
+
+def result_at(samples: np.ndarray, costs: np.ndarray, index: int) -> PercentileResult:
+    """The :class:`PercentileResult` whose chosen sample is ``index`` (the caller has chosen it
+    as :func:`select_best` does, e.g. in a compiled kernel).
 
     Hot path: the frozen dataclass is filled without its ``__init__``, by one dict update.
     """
-    i = int(costs.argmin()) if tie_break is None else select_best(costs, samples, tie_break)
+    i = int(index)
     res = _new(PercentileResult)
     res.__dict__.update(x=samples[i], cost=float(costs[i]), index=i, samples=samples, costs=costs,
                         n_samples=costs.shape[0])

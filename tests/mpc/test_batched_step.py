@@ -52,6 +52,38 @@ def test_solve_batch_equals_a_loop_of_solve(kernel, prediction, parallel):
         assert (a.cost, a.feasible, a.fallback) == (b.cost, b.feasible, b.fallback)
 
 
+@pytest.mark.parametrize("line_of_sight", [True, False])
+def test_solve_batch_with_ragged_others_and_goal_ties(line_of_sight):
+    """Robots with 0, 1 or 3 others (padded in the batch), at rest or as (m, 3) poses, and
+    robots inside goal cells, where many samples tie at S = 0."""
+    cfg = MPCConfig(line_of_sight=line_of_sight)
+    g = np.random.default_rng(11)
+    X, scenes, others = [], [], []
+    for b in range(18):
+        scene = sample_scene(400 + b, n_others=3)
+        p = np.array(scene.cell_center(*scene.goals[0])) + g.uniform(-0.05, 0.05, 2)
+        X.append([*p, g.uniform(-3, 3)])
+        scenes.append(scene)
+        m = (0, 1, 3)[b % 3]
+        o = np.array(scene.others, dtype=float)[:m]
+        others.append(o if b % 2 else o[:, :2])
+    batch = PercentileMPC(cfg).solve_batch(X, scenes, others, rng=2)
+    single = PercentileMPC(cfg)
+    gen = np.random.default_rng(2)
+    loop = [single.solve(X[i], scenes[i], others[i], rng=gen) for i in range(len(X))]
+    ties = 0
+    for a, b in zip(batch, loop, strict=True):
+        np.testing.assert_array_equal(a.result.costs, b.result.costs)
+        assert a.result.index == b.result.index
+        np.testing.assert_array_equal(a.control, b.control)
+        ties += int(np.count_nonzero(b.result.costs == b.cost) > 1)
+    assert ties >= 10
+    same_m = [o[:1, :2] for o in others]  # one stacked array: the vectorised check
+    same_m[4] = np.array([[np.nan, 0.0]])
+    with pytest.raises(ValueError, match="others must be finite"):
+        PercentileMPC(cfg).solve_batch(X, scenes, same_m, rng=2)
+
+
 def test_solve_batch_with_one_scene_and_bad_input():
     scene = sample_scene(0)
     mpc = PercentileMPC(rng=0)

@@ -1,0 +1,129 @@
+"""One waypoint-MPC step in one compiled call (issue 16): the fast path of
+:meth:`PercentileMPC.solve <nmpc_gap.arena.waypoint.PercentileMPC.solve>`.
+
+:class:`CompiledStep` does what ``WaypointProblem(scene, state, others, config,
+others_velocity=...)`` then ``sample_costs``, ``result_from_costs(..., tie_break)`` and
+``control`` do, with the same checks, draws and numbers (tested), but builds no problem object:
+the draw's transform, the feasibility test, the cost, the choice among the samples (ties to the
+goal-cell centre) and the first control run in
+:func:`~nmpc_gap.arena.numba_kernels.step_choose`. It covers the built-in model on grid scenes
+with at least one goal cell (:meth:`SceneLayouts.get` says when); the controller runs the
+problem object otherwise.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from nmpc_gap.arena.kernel_support import kernel_unsupported
+from nmpc_gap.arena.scene import Scene
+from nmpc_gap.arena.unicycle import U_HIGH, U_LOW
+from nmpc_gap.arena.waypoint_config import MPCConfig
+from nmpc_gap.arena.waypoint_problem import (
+    Layout,
+    WaypointProblem,
+    _pose,
+    fill_clipped,
+    kernel_params,
+    numba_kernels,
+    predicted_others,
+    scene_layout,
+)
+from nmpc_gap.certify._validation import check_costs
+
+__all__ = ["CompiledStep", "SceneLayouts", "LIMITS", "step_kernel"]
+
+LIMITS = np.array([U_LOW[0], U_HIGH[0], U_LOW[1], U_HIGH[1]])
+"""``v_low, v_high, omega_low, omega_high``: the input set ``U`` as the kernels take it."""
+LIMITS.setflags(write=False)
+_NO_UNIFORMS = np.empty((2, 0))
+_CACHE_SIZE = 1024
+
+
+@functools.cache
+def step_kernel() -> Callable[..., int] | None:
+    """:func:`~nmpc_gap.arena.numba_kernels.step_choose`, or None without numba."""
+    if numba_kernels() is None:
+        return None
+    from nmpc_gap.arena.numba_kernels import step_choose
+
+    return step_choose
+
+
+class SceneLayouts:
+    """Each scene's :class:`~nmpc_gap.arena.waypoint_problem.Layout` for the compiled step, or
+    None where it does not apply: numba missing, not the built-in model on a grid scene
+    (:func:`~nmpc_gap.arena.kernel_support.kernel_unsupported`) or a scene without goal cells
+    (whose tie-break the reference path refuses). Cached per scene object."""
+
+    def __init__(self) -> None:
+        self._scenes: dict[int, tuple[Any, Layout | None]] = {}
+
+    def get(self, scene: Any) -> Layout | None:
+        hit = self._scenes.get(id(scene))
+        if hit is not None and hit[0] is scene:
+            return hit[1]
+        if len(self._scenes) >= _CACHE_SIZE:
+            self._scenes.clear()
+        lay = None
+        if (numba_kernels() is not None and isinstance(scene, Scene)
+                and not kernel_unsupported(WaypointProblem, WaypointProblem, scene)):
+            lay = scene_layout(scene)
+            if lay.goal_centres.shape[0] == 0:
+                lay = None
+        self._scenes[id(scene)] = (scene, lay)  # holding the scene keeps its id unique
+        return lay
+
+
+class CompiledStep:
+    """The compiled single step of one controller configuration."""
+
+    def __init__(self, config: MPCConfig) -> None:
+        self.config = config
+        self.layouts = SceneLayouts()
+
+    def run(self, state: Any, scene: Any, others: Any, others_velocity: Any,
+            rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, int,
+                                                np.ndarray] | None:
+        """``(pose, W (n, 2), costs (n,), chosen index, control (2,))``, or None when this
+        scene needs the problem object (:class:`SceneLayouts`). ``control`` is meaningful only
+        when the chosen cost is below ``infeasible_cost``. Bad input raises what
+        :class:`~nmpc_gap.arena.waypoint_problem.WaypointProblem` raises, in its order."""
+        lay = self.layouts.get(scene)
+        if lay is None:
+            return None
+        c = self.config
+        pose = _pose("state", state)
+        positions, trajectory = predicted_others(
+            c, scene.other_positions if others is None else others, others_velocity)
+        x, y = float(pose[0]), float(pose[1])
+        low, high = scene.workspace_low, scene.workspace_high
+        if not (low[0] <= x <= high[0] and low[1] <= y <= high[1]):
+            raise ValueError(f"state must lie in the workspace W, got {pose.tolist()}")
+        kernels = numba_kernels()
+        assert kernels is not None  # SceneLayouts.get
+        params = kernel_params(c, lay.cell).copy()
+        params[:3] = pose
+        n = c.n_samples
+        W = np.empty((n, 2))
+        r = c.r_max
+        if x - r < low[0] or y - r < low[1] or x + r > high[0] or y + r > high[1]:
+            fill_clipped(kernels, W, params, rng)  # Annulus.sample's rejection rounds
+            U = _NO_UNIFORMS
+        else:
+            U = rng.random((2, n))
+        ok = np.empty(n, dtype=bool)
+        costs = np.empty(n)
+        control = np.empty(2)
+        agents = positions[None] if trajectory is None else trajectory
+        best = step_kernel()(U, W, params, agents, lay.pad, lay.boxes, lay.lattice,
+                             lay.field.values, c.infeasible_cost, lay.goal_centres, LIMITS, ok,
+                             costs, control)
+        if best < 0:  # a cost is not finite: refused as the reference path refuses it
+            check_costs(costs, n)
+            raise AssertionError("step_choose found a non-finite cost that check_costs accepts")
+        return pose, W, costs, best, control
