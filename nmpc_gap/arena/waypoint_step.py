@@ -86,12 +86,12 @@ class CompiledStep:
         self.config = config
         self.layouts = SceneLayouts()
 
-    def run(self, state: Any, scene: Any, others: Any, others_velocity: Any,
-            rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, int,
-                                                np.ndarray] | None:
-        """``(pose, W (n, 2), costs (n,), chosen index, control (2,))``, or None when this
-        scene needs the problem object (:class:`SceneLayouts`). ``control`` is meaningful only
-        when the chosen cost is below ``infeasible_cost``. Bad input raises what
+    def arguments(self, state: Any, scene: Any, others: Any, others_velocity: Any,
+                  rng: np.random.Generator) -> tuple[np.ndarray, tuple] | None:
+        """``(pose, args)``: the checked pose and the arguments of
+        :func:`~nmpc_gap.arena.numba_kernels.step_choose` for this step, its uniforms (or, for
+        a clipped annulus, its waypoints) drawn from ``rng``; None when this scene needs the
+        problem object (:class:`SceneLayouts`). Bad input raises what
         :class:`~nmpc_gap.arena.waypoint_problem.WaypointProblem` raises, in its order."""
         lay = self.layouts.get(scene)
         if lay is None:
@@ -104,26 +104,36 @@ class CompiledStep:
         low, high = scene.workspace_low, scene.workspace_high
         if not (low[0] <= x <= high[0] and low[1] <= y <= high[1]):
             raise ValueError(f"state must lie in the workspace W, got {pose.tolist()}")
-        kernels = numba_kernels()
-        assert kernels is not None  # SceneLayouts.get
         params = kernel_params(c, lay.cell).copy()
         params[:3] = pose
         n = c.n_samples
         W = np.empty((n, 2))
         r = c.r_max
         if x - r < low[0] or y - r < low[1] or x + r > high[0] or y + r > high[1]:
+            kernels = numba_kernels()
+            assert kernels is not None  # SceneLayouts.get
             fill_clipped(kernels, W, params, rng)  # Annulus.sample's rejection rounds
             U = _NO_UNIFORMS
         else:
             U = rng.random((2, n))
-        ok = np.empty(n, dtype=bool)
-        costs = np.empty(n)
-        control = np.empty(2)
         agents = positions[None] if trajectory is None else trajectory
-        best = step_kernel()(U, W, params, agents, lay.pad, lay.boxes, lay.lattice,
-                             lay.field.values, c.infeasible_cost, lay.goal_centres, LIMITS, ok,
-                             costs, control)
+        return pose, (U, W, params, agents, lay.pad, lay.boxes, lay.lattice, lay.field.values,
+                      c.infeasible_cost, lay.goal_centres, LIMITS, np.empty(n, dtype=bool),
+                      np.empty(n), np.empty(2))
+
+    def run(self, state: Any, scene: Any, others: Any, others_velocity: Any,
+            rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray, int,
+                                                np.ndarray] | None:
+        """``(pose, W (n, 2), costs (n,), chosen index, control (2,))`` of the step (see
+        :meth:`arguments`), or None when this scene needs the problem object. ``control`` is
+        meaningful only when the chosen cost is below ``infeasible_cost``."""
+        prepared = self.arguments(state, scene, others, others_velocity, rng)
+        if prepared is None:
+            return None
+        pose, args = prepared
+        best = step_kernel()(*args)
+        W, costs, control = args[1], args[12], args[13]
         if best < 0:  # a cost is not finite: refused as the reference path refuses it
-            check_costs(costs, n)
+            check_costs(costs, W.shape[0])
             raise AssertionError("step_choose found a non-finite cost that check_costs accepts")
         return pose, W, costs, best, control

@@ -37,8 +37,12 @@ import numpy as np
 
 from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC, numba_kernels
 from nmpc_gap.arena.waypoint_sampling import waypoint_sampling_mpc
+from nmpc_gap.arena.waypoint_step import step_kernel
 from nmpc_gap.bench import batched, peers
 from nmpc_gap.bench.timing import machine_info
+from nmpc_gap.certify._validation import as_generator
+from nmpc_gap.certify.percentile import result_at
+from nmpc_gap.mpc.solution import MPCSolution
 from nmpc_gap.reporting import markdown_table
 
 TARGET_MS = 0.2
@@ -47,6 +51,9 @@ GENERIC_TARGET = 1.5
 GENERIC = "generic SamplingMPC"
 SPEEDUP_TARGETS = {"default": 50.0, "numpy": 15.0}
 """Targets of the IPOPT NMPC's median step time over ours (default kernel, numpy path)."""
+FLOOR_TARGET = 1.0
+"""Target of the default step's sampling and set-up (the step minus its compiled call, median
+over the states) over the compiled call's median time."""
 DO_MPC = "do-mpc (IPOPT)"
 PROBLEM = MPCConfig(line_of_sight=False)
 """The problem every controller of the table solves: the paper's (eq. NMPC-B). The NLPs of the
@@ -149,6 +156,37 @@ def _summary(seconds: list[float], costs: list[float], default_ms: float) -> dic
     }
 
 
+def step_split(mpc: PercentileMPC, states: list, passes: int) -> np.ndarray:
+    """``(n_states, 2)`` ms: each state's default step split into its compiled call
+    (:func:`~nmpc_gap.arena.numba_kernels.step_choose`, numba's argument unboxing included)
+    and the rest (the generator's draw, input checks, set-up and the record). The parts are
+    the calls :meth:`PercentileMPC.solve` makes, timed one by one in the same sequence and
+    with the same draws (each state's median over ``passes``)."""
+    kernel = step_kernel()
+    assert kernel is not None
+    clock = time.perf_counter
+    cert, fill = mpc.certificate, mpc.config.infeasible_cost
+    per_pass = []
+    for _ in range(passes):
+        parts = []
+        for i, (scene, state, positions) in enumerate(states):
+            g = np.random.default_rng(i)
+            t0 = clock()
+            compiled = mpc._fast_steps()[0]
+            assert compiled is not None
+            pose, args = compiled.arguments(state, scene, positions, None, as_generator(g))
+            t1 = clock()
+            best = kernel(*args)
+            t2 = clock()
+            res = result_at(args[1], args[12], best)
+            feasible = res.cost < fill
+            MPCSolution.of_step(res.x, args[13], res.cost, feasible, res, cert)
+            t3 = clock()
+            parts.append((t2 - t1, (t1 - t0) + (t3 - t2)))
+        per_pass.append(parts)
+    return np.median(np.array(per_pass), axis=0) * 1e3
+
+
 def run(*, quick: bool = False, n_episodes: int = 5, seed: int = 0) -> dict[str, Any]:
     """Time the percentile MPC (numpy / numba), an IPOPT NMPC and the peers on the same
     closed-loop states; then the batched robots (:func:`nmpc_gap.bench.batched.run`)."""
@@ -202,6 +240,7 @@ def run(*, quick: bool = False, n_episodes: int = 5, seed: int = 0) -> dict[str,
                     last[k].append(sol.result.costs)
             per_pass.append(seconds)
         times[k] = list(np.median(np.array(per_pass), axis=0))
+    split = step_split(mpcs[default], states, passes) if default == "numba" else None
     generic_identical = all(np.array_equal(a, b) for a, b in zip(last[GENERIC], last["numpy"],
                                                                   strict=True))
     if len(kernels) == 2:
@@ -264,6 +303,18 @@ def run(*, quick: bool = False, n_episodes: int = 5, seed: int = 0) -> dict[str,
         res["speedup_over_ipopt"][name] = {"kernel": k, "ratio": float(ratio),
                                            "target": SPEEDUP_TARGETS[name],
                                            "pass": bool(ratio >= SPEEDUP_TARGETS[name])}
+    if split is not None:
+        kernel, rest = split[:, 0], split[:, 1]
+        res["floor"] = {
+            "kernel_median_ms": float(np.median(kernel)),
+            "rest_median_ms": float(np.median(rest)),
+            "parts_median_ms": float(np.median(kernel + rest)),
+            "step_median_ms": res["kernels"][default]["median_ms"],
+            "rest_over_kernel": float(np.median(rest) / np.median(kernel)),
+            "states_rest_within_kernel": float(np.mean(rest <= kernel)),
+            "target": FLOOR_TARGET,
+            "pass": bool(np.median(rest) <= FLOOR_TARGET * np.median(kernel)),
+        }
     res["peers"] = others.results(default_ms)
     res["batched"] = batched.run(quick=quick, seed=seed)
     return res
@@ -320,6 +371,7 @@ def report(res: dict[str, Any]) -> str:
                           "median / ours (default)", "<= 0.2 ms"], rows)
         + "\n\n" + (" ".join(notes) + "\n\n" if notes else "")
         + markdown_table(["speed-up", "ratio of medians", "target", "result"], targets)
+        + _floor_report(res.get("floor"))
         + f"\n\nnumpy and numba kernels gave identical costs: {res['kernels_identical']}; the "
         f"generic SamplingMPC of the same problem gave the numpy path's costs: "
         f"{res['generic_identical']}, in {res['generic_over_numpy']:.2f}x its median step time "
@@ -331,4 +383,22 @@ def report(res: dict[str, Any]) -> str:
         + batched.report(res["batched"])
         + f"\nMachine: {m['cpu']}, {m['cores']} cores, "
         f"Python {m['python']}, numpy {m['numpy']}.\n"
+    )
+
+
+def _floor_report(floor: dict[str, Any] | None) -> str:
+    if floor is None:
+        return ""
+    return (
+        f"\n\nThe floor: the default step's compiled call (draw transform, feasibility, cost, "
+        f"choice and control, numba's argument unboxing included) takes "
+        f"{floor['kernel_median_ms'] * 1e3:.1f} us at the median state; the rest of the step "
+        f"(the generator's draw, input checks, set-up and the record) "
+        f"{floor['rest_median_ms'] * 1e3:.1f} us = {floor['rest_over_kernel']:.2f}x the "
+        f"compiled call (target <= {floor['target']:g}x: "
+        f"{'pass' if floor['pass'] else 'fail'}; within the compiled call's time on "
+        f"{floor['states_rest_within_kernel']:.0%} of the states). The parts are the calls of "
+        f"the step timed one by one in sequence: together a median "
+        f"{floor['parts_median_ms'] * 1e3:.1f} us, against "
+        f"{floor['step_median_ms'] * 1e3:.1f} us for the whole step."
     )

@@ -50,6 +50,22 @@ def test_bench_mpc_shows_ours_against_the_ipopt_nmpc_with_targets_pass_or_fail(q
                                             / res["kernels"][default]["median_ms"])
 
 
+def test_bench_mpc_reports_the_step_against_its_compiled_call(quick_run):
+    from nmpc_gap.arena.waypoint import numba_kernels
+
+    res, md = quick_run
+    if numba_kernels() is None:
+        assert "floor" not in res
+        return
+    f = res["floor"]
+    assert 0.0 < f["kernel_median_ms"] < f["step_median_ms"]
+    assert 0.0 < f["rest_median_ms"] and f["kernel_median_ms"] < f["parts_median_ms"]
+    assert f["step_median_ms"] == res["kernels"]["numba"]["median_ms"]
+    assert f["rest_over_kernel"] == f["rest_median_ms"] / f["kernel_median_ms"]
+    assert f["pass"] == (f["rest_median_ms"] <= f["target"] * f["kernel_median_ms"])
+    assert f"= {f['rest_over_kernel']:.2f}x the compiled call (target <= 1x: " in md
+
+
 def test_bench_mpc_puts_the_peers_side_by_side_or_says_why_not(quick_run):
     res, md = quick_run
     default_ms = res["kernels"][res["default_kernel"]]["median_ms"]
