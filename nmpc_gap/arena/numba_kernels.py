@@ -376,7 +376,12 @@ def step_choose(
     control: np.ndarray,  # (2,) out: U(x_k, w*) when w* is feasible (cost < fill)
 ) -> int:
     """One whole MPC step: :func:`step_costs`, then the chosen sample's index (:func:`_choose`;
-    -1 for a non-finite cost) and, when it is feasible, its control (:func:`_first_control`)."""
+    -1 for a non-finite cost) and, when it is feasible, its control (:func:`_first_control`).
+    -2, before anything else, when an agent position in ``others`` is not finite."""
+    for j in range(others.shape[0]):
+        for k in range(others.shape[1]):
+            if not (math.isfinite(others[j, k, 0]) and math.isfinite(others[j, k, 1])):
+                return -2
     step_costs(U, W, params, others, pad, boxes, grid, values, fill, ok, costs)
     best = _choose(W, costs, centres)
     if best >= 0 and costs[best] < fill:

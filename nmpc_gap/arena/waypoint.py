@@ -333,6 +333,8 @@ class PercentileMPC:
                                                  parallel=self.batch_parallel)
             if best.min() < 0:  # a non-finite cost: refused as the single step refuses it
                 check_costs(costs.reshape(-1), size * n)
+                raise AssertionError("batch_step_choose refused a batch that check_costs "
+                                     "accepts")
             lowest = costs[np.arange(size), best]
         else:
             probs = [self.problem(X[i], scenes[i], others[i], others_velocity=vels[i])

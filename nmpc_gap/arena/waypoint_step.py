@@ -41,6 +41,8 @@ LIMITS = np.array([U_LOW[0], U_HIGH[0], U_LOW[1], U_HIGH[1]])
 """``v_low, v_high, omega_low, omega_high``: the input set ``U`` as the kernels take it."""
 LIMITS.setflags(write=False)
 _NO_UNIFORMS = np.empty((2, 0))
+NOT_FINITE_AGENT = -2
+"""What :func:`~nmpc_gap.arena.numba_kernels.step_choose` returns for a non-finite agent."""
 _CACHE_SIZE = 1024
 
 
@@ -52,6 +54,20 @@ def step_kernel() -> Callable[..., int] | None:
     from nmpc_gap.arena.numba_kernels import step_choose
 
     return step_choose
+
+
+def _agents_at_rest(others: Any) -> np.ndarray | None:
+    """``(1, m, 2)`` positions of others at rest given as a float ``(m, 2)`` or ``(m, 3)``
+    array, without the finiteness check (:func:`~nmpc_gap.arena.numba_kernels.step_choose`
+    makes it); None for any other input (then
+    :func:`~nmpc_gap.arena.waypoint_problem.predicted_others` checks it)."""
+    if type(others) is not np.ndarray or others.dtype != np.float64 or others.ndim != 2:
+        return None
+    if others.shape[1] == 2 and others.flags.c_contiguous:
+        return others[None]
+    if others.shape[1] == 3:
+        return np.ascontiguousarray(others[:, :2])[None]
+    return None
 
 
 class SceneLayouts:
@@ -98,11 +114,17 @@ class CompiledStep:
             return None
         c = self.config
         pose = _pose("state", state)
-        positions, trajectory = predicted_others(
-            c, scene.other_positions if others is None else others, others_velocity)
+        if others is None:
+            others = scene.other_positions
+        agents = _agents_at_rest(others) if (
+            others_velocity is None or c.others_prediction != "constant_velocity") else None
+        if agents is None:  # checked here; agents_at_rest's are checked in step_choose
+            positions, trajectory = predicted_others(c, others, others_velocity)
+            agents = positions[None] if trajectory is None else trajectory
         x, y = float(pose[0]), float(pose[1])
         low, high = scene.workspace_low, scene.workspace_high
         if not (low[0] <= x <= high[0] and low[1] <= y <= high[1]):
+            predicted_others(c, others, others_velocity)  # its error comes first
             raise ValueError(f"state must lie in the workspace W, got {pose.tolist()}")
         params = kernel_params(c, lay.cell).copy()
         params[:3] = pose
@@ -116,7 +138,6 @@ class CompiledStep:
             U = _NO_UNIFORMS
         else:
             U = rng.random((2, n))
-        agents = positions[None] if trajectory is None else trajectory
         return pose, (U, W, params, agents, lay.pad, lay.boxes, lay.lattice, lay.field.values,
                       c.infeasible_cost, lay.goal_centres, LIMITS, np.empty(n, dtype=bool),
                       np.empty(n), np.empty(2))
@@ -133,6 +154,11 @@ class CompiledStep:
         pose, args = prepared
         best = step_kernel()(*args)
         W, costs, control = args[1], args[12], args[13]
+        if best == NOT_FINITE_AGENT:  # refused as the reference path refuses it
+            predicted_others(self.config, scene.other_positions if others is None else others,
+                             others_velocity)
+            raise AssertionError("step_choose found a non-finite agent position that "
+                                 "check_positions accepts")
         if best < 0:  # a cost is not finite: refused as the reference path refuses it
             check_costs(costs, W.shape[0])
             raise AssertionError("step_choose found a non-finite cost that check_costs accepts")

@@ -25,6 +25,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("target", choices=sorted(TARGETS), help="what to time")
     p.add_argument("--json", type=Path, default=None, help="also write the numbers as JSON")
     p.add_argument("--quick", action="store_true", help="fewer repeats (smoke test)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the states, scenes and draws timed (default 0); another seed "
+                        "is an independent side-by-side check")
     p.set_defaults(func=run)
 
 
@@ -33,12 +36,16 @@ def run(args: argparse.Namespace) -> int:
 
     if args.json is not None:  # refused before the benchmark runs, not after
         output_file("--json", args.json)
+    if args.seed < 0:
+        raise ValueError(f"--seed must be a non-negative integer, got {args.seed}")
     try:
         module = importlib.import_module(TARGETS[args.target])
     except ModuleNotFoundError as exc:
         raise ValueError(f"bench target {args.target!r} is not available: {exc}") from exc
-    res = module.run(quick=args.quick)
+    res = module.run(quick=args.quick, seed=args.seed)
+    res["seed"] = args.seed
     print(module.report(res))
+    print(f"Seed: {args.seed} (`nmpc-gap bench {args.target} --seed {args.seed}`).")
     if args.json is not None:
         args.json.write_text(json.dumps(res, indent=2) + "\n")
     return 0

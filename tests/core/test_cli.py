@@ -87,3 +87,25 @@ def test_bench_core_quick_runs_and_reports_its_floor():
     assert "two calls" in md and res["two_calls_ratio"] > 0
     assert "timed inside the trial" in md
     assert 0 < res["in_situ_library_ms"] < res["in_situ_trial_ms"]
+
+
+def test_bench_takes_a_seed_and_refuses_a_negative_one(capsys):
+    assert main(["bench", "core", "--seed", "-1"]) == 2
+    assert "--seed must be a non-negative integer, got -1" in capsys.readouterr().err
+
+
+def test_bench_passes_the_seed_to_the_benchmark(monkeypatch, capsys):
+    from nmpc_gap.bench import core as bench_core
+
+    seen = {}
+
+    def fake_run(*, quick, seed):
+        seen.update(quick=quick, seed=seed)
+        return {"n": 1}
+
+    monkeypatch.setattr(bench_core, "run", fake_run)
+    monkeypatch.setattr(bench_core, "report", lambda res: f"report of {res['seed']}")
+    assert main(["bench", "core", "--quick", "--seed", "7"]) == 0
+    assert seen == {"quick": True, "seed": 7}
+    out = capsys.readouterr().out
+    assert "report of 7" in out and "`nmpc-gap bench core --seed 7`" in out

@@ -114,8 +114,12 @@ def test_compiled_step_checks_its_input_as_the_problem_does():
             mpc.solve(state, scene)
         with pytest.raises(ValueError, match=match):
             WaypointProblem(scene, state)
-    with pytest.raises(ValueError, match="others must be finite"):
-        mpc.solve(scene.agent, scene, [[np.inf, 0.0]])
+    for bad in ([[np.inf, 0.0]], np.array([[0.0, 0.0], [np.nan, 0.0]]),
+                np.array([[0.0, np.inf, 0.0]])):  # a list; arrays checked in the kernel
+        with pytest.raises(ValueError, match="others must be finite"):
+            mpc.solve(scene.agent, scene, bad)
+        with pytest.raises(ValueError, match="others must be finite"):  # before the state's
+            mpc.solve((5.0, 0.0, 0.0), scene, bad)
     with pytest.raises(ValueError, match="others_velocity must have shape"):
         PercentileMPC(MPCConfig(others_prediction="constant_velocity")).solve(
             scene.agent, scene, [[0.0, 0.0]], others_velocity=[[0.0, 0.0], [1.0, 1.0]])
