@@ -16,7 +16,7 @@ the compiled kernel (:meth:`BatchStep.layouts` says when); anything else runs ro
 from __future__ import annotations
 
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -33,13 +33,21 @@ from nmpc_gap.arena.waypoint_problem import (
 )
 from nmpc_gap.arena.waypoint_step import LIMITS, SceneLayouts
 
-__all__ = ["BatchStep", "PARALLEL_FROM"]
+__all__ = ["BatchStep", "PARALLEL_FROM", "batch_kernel"]
 
 PARALLEL_FROM = 8
 """With ``parallel``, batches of at least this many robots use the multi-threaded kernel (from
 the main thread only; ``numba.set_num_threads`` sets how many threads)."""
 FAR = 1e6
 """Position of the padding agents (for robots with fewer others than the batch's most)."""
+
+
+def batch_kernel(parallel: bool = False) -> Callable[..., None]:
+    """:func:`~nmpc_gap.arena.numba_kernels.batch_step_choose` (``parallel``: its threaded
+    form); numba must be installed."""
+    from nmpc_gap.arena import numba_kernels as nk
+
+    return nk.batch_step_choose_parallel if parallel else nk.batch_step_choose
 
 
 class BatchStep:
@@ -68,16 +76,12 @@ class BatchStep:
         shape = out[0].pad.shape
         return out if all(lay.pad.shape == shape for lay in out) else None
 
-    def run(self, X: np.ndarray, scenes: Sequence[Scene], others: Sequence[Any],
-            vels: Sequence[Any], rng: np.random.Generator, layouts: list[Layout], *,
-            parallel: bool = False
-            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(W (B, n, 2), costs (B, n), best (B,), controls (B, 2))``: what
-        :class:`~nmpc_gap.arena.waypoint_step.CompiledStep` gives robot after robot (samples,
-        costs, chosen index -- -1 for a non-finite cost -- and the first control, meaningful
-        where the chosen cost is below ``infeasible_cost``)."""
-        from nmpc_gap.arena import numba_kernels as nk  # numba is installed (see layouts)
-
+    def arguments(self, X: np.ndarray, scenes: Sequence[Scene], others: Sequence[Any],
+                  vels: Sequence[Any], rng: np.random.Generator, layouts: list[Layout]
+                  ) -> tuple:
+        """The arguments of :func:`~nmpc_gap.arena.numba_kernels.batch_step_choose` for these
+        robots (checked; each robot's uniforms or clipped-annulus waypoints drawn from ``rng``
+        in robot order; the stacked layout arrays updated)."""
         c = self.config
         size, n = X.shape[0], c.n_samples
         if not np.isfinite(X).all():
@@ -110,19 +114,26 @@ class BatchStep:
                 fill_clipped(kernels, W[b], params[b], rng)
                 b += 1
         self._stack(layouts)
-        ok = np.empty((size, n), dtype=bool)
-        costs = np.empty((size, n))
+        return (U, W, ~clipped, params, agents, self.pads, self.boxes, self.n_boxes, self.grids,
+                self.values, c.infeasible_cost, self.centres, self.n_centres, LIMITS,
+                np.empty((size, n), dtype=bool), np.empty((size, n)),
+                np.empty(size, dtype=np.int64), np.empty((size, 2)))
+
+    def run(self, X: np.ndarray, scenes: Sequence[Scene], others: Sequence[Any],
+            vels: Sequence[Any], rng: np.random.Generator, layouts: list[Layout], *,
+            parallel: bool = False
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(W (B, n, 2), costs (B, n), best (B,), controls (B, 2))``: what
+        :class:`~nmpc_gap.arena.waypoint_step.CompiledStep` gives robot after robot (samples,
+        costs, chosen index -- -1 for a non-finite cost -- and the first control, meaningful
+        where the chosen cost is below ``infeasible_cost``)."""
+        args = self.arguments(X, scenes, others, vels, rng, layouts)
         # numba's default (workqueue) threads must not be entered from two threads at once:
         # only the main thread uses them
-        parallel = (parallel and size >= PARALLEL_FROM
+        parallel = (parallel and X.shape[0] >= PARALLEL_FROM
                     and threading.current_thread() is threading.main_thread())
-        best = np.empty(size, dtype=np.int64)
-        controls = np.empty((size, 2))
-        run = nk.batch_step_choose_parallel if parallel else nk.batch_step_choose
-        run(U, W, ~clipped, params, agents, self.pads, self.boxes, self.n_boxes, self.grids,
-            self.values, c.infeasible_cost, self.centres, self.n_centres, LIMITS, ok, costs,
-            best, controls)
-        return W, costs, best, controls
+        batch_kernel(parallel)(*args)
+        return args[1], args[15], args[16], args[17]
 
     def _others(self, scenes: Sequence[Scene], others: Sequence[Any],
                 vels: Sequence[Any]) -> np.ndarray:

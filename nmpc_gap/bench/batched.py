@@ -21,11 +21,12 @@ from typing import Any
 
 import numpy as np
 
-from nmpc_gap.arena.observations import split_batch
+from nmpc_gap.arena.observations import batch_inputs, split_batch
 from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC
+from nmpc_gap.arena.waypoint_batch import batch_kernel
 from nmpc_gap.reporting import markdown_table
 
-__all__ = ["NUM_ENVS", "BATCH_TARGET", "select", "run", "report"]
+__all__ = ["NUM_ENVS", "BATCH_TARGET", "select", "compiled_share", "run", "report"]
 
 NUM_ENVS = 16
 BATCH_TARGET = 3.0
@@ -93,6 +94,28 @@ def _rollout(mpc: PercentileMPC, steps: int, seed: int, record: int) -> dict[str
     }
 
 
+def compiled_share(mpc: PercentileMPC, batches: list) -> np.ndarray | None:
+    """Per-robot ms of the batch's compiled call alone
+    (:func:`~nmpc_gap.arena.waypoint_batch.batch_kernel`, unthreaded) on each recorded batch,
+    its arguments prepared outside the timing; None when the batch does not run compiled. No
+    batching can take a robot's step below this: it is each robot's own draw transform,
+    feasibility test, cost and choice."""
+    step = mpc._fast_steps()[1]
+    clock = time.perf_counter
+    out = []
+    for i, (obs, info) in enumerate(batches):
+        scenes, states, others, vels = batch_inputs(obs, info, NUM_ENVS)
+        layouts = step.layouts(scenes)
+        if layouts is None:
+            return None
+        args = step.arguments(states, scenes, others, vels, np.random.default_rng(i), layouts)
+        kernel = batch_kernel(False)
+        t0 = clock()
+        kernel(*args)
+        out.append((clock() - t0) * 1e3 / NUM_ENVS)
+    return np.array(out) if out else None
+
+
 def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
     """Time a batched ``act`` against a loop of single calls, and a driven make_vec rollout."""
     steps, record, repeats = (40, 5, 1) if quick else (300, 120, 1)
@@ -124,6 +147,7 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
                     a_threads = threaded.act(obs, info)
                     t_threads.append(clock() - t0)
             same &= bool(np.array_equal(a_batch, a_loop) and np.array_equal(a_threads, a_loop))
+    compiled = compiled_share(batched, batches)
     tb = np.array(t_batch) * 1e3 / NUM_ENVS
     tl = np.array(t_loop) * 1e3 / NUM_ENVS
     tt = np.array(t_threads) * 1e3 / NUM_ENVS
@@ -141,6 +165,10 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
         "target": BATCH_TARGET,
         "same_controls": same,
         "rollout": roll,
+        **({} if compiled is None else {
+            "compiled_per_robot_ms": float(np.median(compiled)),
+            "bound": float(np.median(tl) / np.median(compiled)),
+        }),
     }
 
 
@@ -164,7 +192,11 @@ def report(res: dict[str, Any]) -> str:
         + f"\n\nLoop over batched: {res['ratio']:.2f}x per robot (target >= {res['target']:g}x:"
         f" {ok}); over the threaded batch: {res.get('threads_ratio', float('nan')):.2f}x; same "
         f"controls from all (same seed): {res['same_controls']}.\n\n"
-        f"make_vec rollout of {res['num_envs']} envs for {ro['steps']} steps driven by the "
+        + (f"The batch's compiled call alone (each robot's own draw transform, feasibility, "
+           f"cost and choice) takes {res['compiled_per_robot_ms']:.3f} ms per robot: no "
+           f"batching without threads can make the loop more than {res['bound']:.2f}x slower "
+           f"than the batch on this machine.\n\n" if "bound" in res else "")
+        + f"make_vec rollout of {res['num_envs']} envs for {ro['steps']} steps driven by the "
         f"batched act: {ro['robot_steps_per_s']:.0f} robot-steps/s (act alone "
         f"{ro['act_robot_steps_per_s']:.0f}/s, env.step alone {ro['env_robot_steps_per_s']:.0f}"
         f"/s); {ro['episodes_ended']} episodes ended, {ro['successes']} reached a goal.\n"

@@ -104,6 +104,12 @@ def test_bench_mpc_times_the_batched_act_against_a_loop_and_rolls_out_make_vec(q
     assert 0 <= ro["successes"] <= ro["episodes_ended"]
     assert ro["robot_steps_per_s"] < min(ro["act_robot_steps_per_s"], ro["env_robot_steps_per_s"])
     assert f"{b['ratio']:.2f}x per robot (target >= 3x:" in md
+    from nmpc_gap.arena.waypoint import numba_kernels
+
+    if numba_kernels() is not None:  # the compiled share bounds what batching can gain
+        assert 0.0 < b["compiled_per_robot_ms"] < b["batched_per_robot_ms"]
+        assert b["bound"] == pytest.approx(b["loop_per_robot_ms"] / b["compiled_per_robot_ms"])
+        assert f"more than {b['bound']:.2f}x slower" in md
 
 
 def test_select_cuts_a_vector_env_batch_to_the_chosen_robots():
