@@ -213,15 +213,18 @@ class DistanceField:
             _field_kernel(required=True) if compiled else None)
         if kernel is not None:
             blocked_pad, goal_pad = padded_masks(obstacle_mask, goal_mask)
-            values, reach, node_blocked, unreachable_value = kernel(
+            values, reach, node_blocked, unreachable_value = kernel.lattice_values(
                 blocked_pad, goal_pad, geo.pad_rl, geo.pad_rh, geo.pad_cl, geo.pad_ch,
                 geo.node_q, geo.nx, geo.mid_patterns, geo.csr_indices, geo.csr_indptr,
-                geo.csr_pattern, geo.csr_length, WORKSPACE_DIAGONAL)
+                geo.csr_pattern, geo.csr_length, geo.pad_node, geo.pad_delta, geo.pad_length,
+                geo.pad_pattern, geo.n_padded, WORKSPACE_DIAGONAL)
         if kernel is None or math.isnan(unreachable_value):
             values, reach, node_blocked, unreachable_value = lattice_values(
                 geo, obstacle_mask, goal_mask)
         values = values.reshape(geo.ny, geo.nx)
-        _fill_obstacles(values, node_blocked.reshape(geo.ny, geo.nx), geo)
+        blocked = node_blocked.reshape(geo.ny, geo.nx)
+        if kernel is None or not kernel.fill_obstacles(values, blocked, geo.hy, geo.hx):
+            _fill_obstacles(values, blocked, geo)
         reach = reach.reshape(geo.ny, geo.nx)
         for arr in (values, reach):
             arr.setflags(write=False)
@@ -298,15 +301,15 @@ class DistanceField:
 
 
 def _field_kernel(required: bool = False) -> Any:
-    """The compiled :func:`~nmpc_gap.arena.field_kernels.lattice_values`, or None without numba
-    (``required``: raise the ImportError instead)."""
+    """The module :mod:`~nmpc_gap.arena.field_kernels` (compiled ``lattice_values`` and
+    ``fill_obstacles``), or None without numba (``required``: raise the ImportError instead)."""
     try:
-        from nmpc_gap.arena.field_kernels import lattice_values
+        from nmpc_gap.arena import field_kernels
     except ImportError:
         if required:
             raise
         return None
-    return lattice_values
+    return field_kernels
 
 
 def _masked_bilinear(
@@ -324,7 +327,8 @@ def _masked_bilinear(
 
 def _fill_obstacles(values: np.ndarray, blocked: np.ndarray, geo: LatticeGeometry) -> None:
     """Obstacle interior nodes of ``values`` (ny, nx), in place: the nearest non-blocked node's
-    value plus the distance to it."""
+    value plus the distance to it (scipy; :func:`nmpc_gap.arena.field_kernels.fill_obstacles`
+    is the compiled copy)."""
     from scipy import ndimage
 
     if blocked.any():

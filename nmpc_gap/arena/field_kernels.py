@@ -7,9 +7,17 @@ nodes their constant and squeeze corners the larger of their two one-sided limit
 are the same numbers: a node's shortest-path value is the unique fixed point of
 ``d[v] = min_u (d[u] + w(u, v))`` in floating point (every weight is positive and far above the
 rounding of the sums, so each addition increases the value), whatever the order in which an
-implementation scans the nodes, and each sum ``d[u] + w`` is the one scipy forms. Tested equal
-to the scipy path on many scenes. This module imports numba at import time; the distance field
-loads it lazily and uses scipy when numba is not installed.
+implementation scans the nodes and their edges, and each sum ``d[u] + w`` is the one scipy
+forms. The search walks each node's edges as the fixed offsets of
+:attr:`~nmpc_gap.arena.lattice_graph.LatticeGeometry.pad_delta` on a padded lattice (no index
+lists to read); it is the same edge set as the CSR structure scipy searches.
+
+:func:`fill_obstacles` is :func:`nmpc_gap.arena.distance_field._fill_obstacles` (scipy's
+``distance_transform_edt`` feature transform, then nearest value plus distance): the same
+separable Voronoi algorithm (Maurer, Qi & Raghavan 2003) with scipy's floating-point operations
+in scipy's order, so it picks the same nearest node, ties included. Both are tested equal to the
+scipy path on many scenes. This module imports numba at import time; the distance field loads it
+lazily and uses scipy when numba is not installed.
 """
 
 from __future__ import annotations
@@ -17,7 +25,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["lattice_values"]
+__all__ = ["lattice_values", "fill_obstacles"]
 
 
 @numba.njit(cache=True, fastmath=False)
@@ -35,6 +43,11 @@ def lattice_values(
     csr_indptr: np.ndarray,
     csr_pattern: np.ndarray,
     csr_length: np.ndarray,
+    pad_node: np.ndarray,
+    pad_delta: np.ndarray,
+    pad_length: np.ndarray,
+    pad_pattern: np.ndarray,
+    n_padded: int,
     diagonal: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
     """``(values, reachable, node_blocked, unreachable_value)`` over the flat lattice nodes.
@@ -64,15 +77,20 @@ def lattice_values(
             squeeze_d[q] = squeeze_a_d[q] or (b_lh and b_hl and not b_ll and not b_hh)
             goal_d[q] = goal_pad[rl, cl] or goal_pad[rl, ch] or goal_pad[rh, cl] or goal_pad[rh, ch]
 
+    # the search's values on the padded lattice: -inf at every node that is not a graph node
+    # (padding, obstacle interior, squeeze corner), so one comparison rejects an edge to it
     n_nodes = node_q.size
     node_blocked = np.empty(n_nodes, dtype=np.bool_)
     squeeze = np.empty(n_nodes, dtype=np.bool_)
     in_graph = np.empty(n_nodes, dtype=np.bool_)
+    work = np.full(n_padded, -np.inf)
     for n in range(n_nodes):
         q = node_q[n]
         node_blocked[n] = blocked_d[q]
         squeeze[n] = squeeze_d[q]
         in_graph[n] = not (blocked_d[q] or squeeze_d[q])
+        if in_graph[n]:
+            work[pad_node[n]] = np.inf
     # an edge enters an obstacle iff a piece of its pattern is blocked
     n_patterns, n_pieces = mid_patterns.shape
     enters = np.zeros(n_patterns, dtype=np.bool_)
@@ -86,17 +104,19 @@ def lattice_values(
     # an obstacle, by label correcting over buckets of the shortest edge's width: a node is
     # (re)scanned whenever its value drops, so the result is the fixed point whatever the
     # order, and with these buckets nearly every node is scanned once.
-    values = np.full(n_nodes, np.inf)
-    reach = np.zeros(n_nodes, dtype=np.bool_)
+    n_offsets = pad_delta.size
     w_min = np.inf
     w_max = 0.0
-    for k in range(csr_length.size):
-        w_min = min(w_min, csr_length[k])
-        w_max = max(w_max, csr_length[k])
+    for o in range(n_offsets):
+        w_min = min(w_min, pad_length[o])
+        w_max = max(w_max, pad_length[o])
     inv_width = 1.0 / w_min
     n_buckets = int(n_nodes * w_max * inv_width) + 2  # a simple path has < n_nodes edges
-    head = np.full(n_buckets, -1, dtype=np.int64)
-    tail = np.full(n_buckets, -1, dtype=np.int64)
+    # each bucket a linked list of entries; head is set to -1 up to the last bucket used (top)
+    head = np.empty(n_buckets, dtype=np.int64)
+    tail = np.empty(n_buckets, dtype=np.int64)
+    head[0] = -1
+    top = 0
     capacity = n_nodes + csr_indices.size
     entry_node = np.empty(capacity, dtype=np.int64)
     entry_key = np.empty(capacity)
@@ -104,31 +124,37 @@ def lattice_values(
     n_entries = 0
     for n in range(n_nodes):
         if goal_d[node_q[n]] and in_graph[n]:
-            values[n] = 0.0
-            entry_node[n_entries], entry_key[n_entries], entry_next[n_entries] = n, 0.0, -1
+            work[pad_node[n]] = 0.0
+            entry_node[n_entries], entry_key[n_entries] = pad_node[n], 0.0
+            entry_next[n_entries] = -1
             if head[0] < 0:
                 head[0] = n_entries
             else:
                 entry_next[tail[0]] = n_entries
             tail[0] = n_entries
             n_entries += 1
-    for bucket in range(n_buckets):
+    bucket = 0
+    while bucket <= top:
         e = head[bucket]
         while e >= 0:
             u, d = entry_node[e], entry_key[e]
             e = entry_next[e]
-            if d != values[u]:  # a stale entry: the node's value dropped since
+            if d != work[u]:  # a stale entry: the node's value dropped since
                 continue
-            for k in range(csr_indptr[u], csr_indptr[u + 1]):
-                v = csr_indices[k]
-                candidate = d + csr_length[k]
-                if candidate >= values[v] or not in_graph[v] or enters[csr_pattern[k]]:
+            base = u * n_offsets
+            for o in range(n_offsets):
+                v = u + pad_delta[o]
+                candidate = d + pad_length[o]
+                if candidate >= work[v] or enters[pad_pattern[base + o]]:
                     continue
-                values[v] = candidate
+                work[v] = candidate
                 if n_entries == capacity:  # only if nodes were rescanned: give up
-                    return values, reach, node_blocked, np.nan
+                    return work, node_blocked, node_blocked, np.nan
                 b = min(int(candidate * inv_width), n_buckets - 1)
                 b = max(b, bucket)  # never behind the bucket being scanned
+                while top < b:
+                    top += 1
+                    head[top] = -1
                 entry_node[n_entries], entry_key[n_entries] = v, candidate
                 entry_next[n_entries] = -1
                 if head[b] < 0:
@@ -139,15 +165,21 @@ def lattice_values(
                 n_entries += 1
                 if b == bucket and e < 0:  # appended to the bucket being scanned
                     e = tail[b]
+        bucket += 1
 
+    values = np.full(n_nodes, np.inf)
+    reach = np.zeros(n_nodes, dtype=np.bool_)
     any_reach = False
     max_reach = 0.0
     for n in range(n_nodes):
-        if in_graph[n] and np.isfinite(values[n]):
-            reach[n] = True
-            if not any_reach or values[n] > max_reach:
-                max_reach = values[n]
-            any_reach = True
+        if in_graph[n]:
+            value = work[pad_node[n]]
+            values[n] = value
+            if np.isfinite(value):
+                reach[n] = True
+                if not any_reach or value > max_reach:
+                    max_reach = value
+                any_reach = True
     unreachable = max_reach + diagonal
     for n in range(n_nodes):
         if in_graph[n] and not reach[n]:
@@ -179,3 +211,114 @@ def lattice_values(
         values[c] = value
         reach[c] = value < unreachable
     return values, reach, node_blocked, unreachable
+
+
+@numba.njit(cache=True, fastmath=False)
+def _voronoi_line(
+    f0: np.ndarray, f1: np.ndarray, n: int, fixed: int, along_cols: bool, s0: float, s1: float,
+    g: np.ndarray, out0: np.ndarray, out1: np.ndarray,
+) -> bool:
+    """scipy's ``_VoronoiFT`` on one line: ``f0`` / ``f1`` the (row, col) features along it
+    (``f0 < 0``: none), ``fixed`` the line's index across it, ``s0`` / ``s1`` the sampling of
+    rows / cols. Writes each point's nearest feature to ``out0`` / ``out1``; False (nothing
+    written) if the line has no feature."""
+    sa, sc = (s1, s0) if along_cols else (s0, s1)
+    # the features' Voronoi cells along the line (a stack g), removal rule and arithmetic as scipy
+    top = -1
+    for ii in range(n):
+        if f0[ii] < 0:
+            continue
+        fd = np.float64(f1[ii] if along_cols else f0[ii])
+        tw = np.float64((f0[ii] if along_cols else f1[ii]) - fixed) * sc
+        w_r = 0.0 + tw * tw
+        while top >= 1:
+            i1, i2 = g[top], g[top - 1]
+            a1 = np.float64(f1[i1] if along_cols else f0[i1])
+            a = (a1 - np.float64(f1[i2] if along_cols else f0[i2])) * sa
+            b = (fd - a1) * sa
+            c = a + b
+            tu = np.float64((f0[i2] if along_cols else f1[i2]) - fixed) * sc
+            tv = np.float64((f0[i1] if along_cols else f1[i1]) - fixed) * sc
+            u_r = 0.0 + tu * tu
+            v_r = 0.0 + tv * tv
+            if c * v_r - b * u_r - a * w_r - a * b * c <= 0.0:
+                break
+            top -= 1
+        top += 1
+        g[top] = ii
+    if top < 0:
+        return False
+    # each point's nearest feature: walk the stack (ties keep the earlier one)
+    last, l = top, 0
+    for ii in range(n):
+        k = g[l]
+        if along_cols:
+            t0, t1 = np.float64(f0[k] - fixed) * s0, np.float64(f1[k] - ii) * s1
+        else:
+            t0, t1 = np.float64(f0[k] - ii) * s0, np.float64(f1[k] - fixed) * s1
+        delta1 = 0.0 + t0 * t0 + t1 * t1
+        while l < last:
+            k = g[l + 1]
+            if along_cols:
+                t0, t1 = np.float64(f0[k] - fixed) * s0, np.float64(f1[k] - ii) * s1
+            else:
+                t0, t1 = np.float64(f0[k] - ii) * s0, np.float64(f1[k] - fixed) * s1
+            delta2 = 0.0 + t0 * t0 + t1 * t1
+            if delta1 <= delta2:
+                break
+            delta1 = delta2
+            l += 1
+        k = g[l]
+        out0[ii], out1[ii] = f0[k], f1[k]
+    return True
+
+
+@numba.njit(cache=True, fastmath=False)
+def fill_obstacles(values: np.ndarray, blocked: np.ndarray, hy: float, hx: float) -> bool:
+    """Obstacle interior nodes of ``values`` (ny, nx), in place: the nearest non-blocked node's
+    value plus the distance to it, that node being the one of scipy's
+    ``distance_transform_edt(blocked, sampling=(hy, hx), return_indices=True)``. False (nothing
+    changed) if every node is blocked."""
+    ny, nx = blocked.shape
+    m = max(ny, nx)
+    f0 = np.empty(m, dtype=np.int64)
+    f1 = np.empty(m, dtype=np.int64)
+    g = np.empty(m, dtype=np.int64)
+    # pass 1, along each column (kept transposed: col_r[c, r], col_c[c, r])
+    col_r = np.empty((nx, ny), dtype=np.int64)
+    col_c = np.empty((nx, ny), dtype=np.int64)
+    any_free = False
+    for c in range(nx):
+        has_blocked = False
+        for r in range(ny):
+            f0[r], f1[r] = (-1, 0) if blocked[r, c] else (r, c)
+            has_blocked = has_blocked or blocked[r, c]
+        if not has_blocked:  # every node is its own nearest (distance 0, the others' > 0)
+            col_r[c, :ny] = f0[:ny]
+            col_c[c, :ny] = f1[:ny]
+            any_free = True
+        elif _voronoi_line(f0, f1, ny, c, False, hy, hx, g, col_r[c], col_c[c]):
+            any_free = True
+        else:
+            col_r[c, :] = -1
+            col_c[c, :] = 0
+    if not any_free:
+        return False
+    # pass 2, along each row, and the fill
+    near_r = np.empty(nx, dtype=np.int64)
+    near_c = np.empty(nx, dtype=np.int64)
+    for r in range(ny):
+        has_blocked = False
+        for c in range(nx):
+            f0[c], f1[c] = col_r[c, r], col_c[c, r]
+            has_blocked = has_blocked or blocked[r, c]
+        if not has_blocked:  # every node is its own nearest
+            continue
+        _voronoi_line(f0, f1, nx, r, True, hy, hx, g, near_r, near_c)
+        for i in range(nx):
+            if blocked[r, i]:
+                fj, fi = near_r[i], near_c[i]
+                dy = np.float64(fj - r) * hy
+                dx = np.float64(fi - i) * hx
+                values[r, i] = values[fj, fi] + np.sqrt(dy * dy + dx * dx)
+    return True

@@ -2,7 +2,8 @@
 
 :func:`lattice_geometry` is the scene-independent part, cached per grid, ``k`` and
 ``max_offset``: the lattice nodes, every candidate edge at a primitive offset and the doubled-grid
-classification of its pieces, and a fixed CSR structure with both directions.
+classification of its pieces, a fixed CSR structure with both directions, and the same edges as
+fixed offsets on a padded lattice (for the compiled search).
 :func:`lattice_values` is the per-scene part with numpy and :func:`scipy.sparse.csgraph.dijkstra`:
 the nodes' classification, the edges that do not enter an obstacle, the multi-source Dijkstra
 from the goal nodes, the unreachable constant and the squeeze corners' values (the module
@@ -61,6 +62,14 @@ class LatticeGeometry:
     csr_edge: np.ndarray  # candidate edge of each CSR entry
     csr_length: np.ndarray
     csr_pattern: np.ndarray  # row of mid_patterns of each CSR entry's edge (int16 / int32)
+    # the same edges on the lattice padded by max_offset nodes per side (compiled search):
+    # node n is padded node pad_node[n]; offset o leads from padded node p to p + pad_delta[o]
+    # with length pad_length[o] and the pattern pad_pattern[p * n_offsets + o]
+    pad_node: np.ndarray  # (n_nodes,) int64
+    pad_delta: np.ndarray  # (n_offsets,) int64
+    pad_length: np.ndarray  # (n_offsets,) float64
+    pad_pattern: np.ndarray  # (n_padded * n_offsets,) int16 / int32 (0 off the lattice)
+    n_padded: int
 
 
 def _classify(
@@ -118,6 +127,40 @@ def _squeeze_values(
     np.minimum.at(side_min, (pos[corner], side), values[other] + length)
     side_min[~np.isfinite(side_min)] = unreachable_value
     return side_min.max(axis=1)
+
+
+def _padded_neighbours(
+    nx: int, ny: int, pad: int, indptr: np.ndarray, indices: np.ndarray, pattern: np.ndarray,
+    length: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """The CSR edges as fixed offsets on the lattice padded by ``pad`` nodes per side.
+
+    Returns ``(pad_node, pad_delta, pad_length, pad_pattern, n_padded)``: every CSR entry
+    ``u -> v`` is the offset ``o`` with ``pad_node[v] = pad_node[u] + pad_delta[o]``, its length
+    ``pad_length[o]`` (one length per offset, checked) and its pattern
+    ``pad_pattern[pad_node[u] * n_offsets + o]``; an offset that leaves the lattice lands on a
+    padding node. ``pad`` must be at least the largest offset.
+    """
+    nxp, nyp = nx + 2 * pad, ny + 2 * pad
+    n_nodes = nx * ny
+    u = np.repeat(np.arange(n_nodes), np.diff(indptr))
+    v = indices.astype(np.int64)
+    di, dj = v % nx - u % nx, v // nx - u // nx
+    if di.size and max(int(np.abs(di).max()), int(np.abs(dj).max())) > pad:
+        raise ValueError(f"pad must be at least the largest offset, got {pad}")
+    offsets, o = np.unique(np.stack([di, dj], axis=1), axis=0, return_inverse=True)
+    o = o.reshape(-1)
+    n_off = offsets.shape[0]
+    pad_length = np.zeros(n_off)
+    pad_length[o] = length
+    if not np.array_equal(pad_length[o], length):
+        raise AssertionError("an offset of the lattice graph has more than one length")
+    nodes = np.arange(n_nodes)
+    pad_node = ((nodes // nx + pad) * nxp + nodes % nx + pad).astype(np.int64)
+    pad_delta = (offsets[:, 1] * nxp + offsets[:, 0]).astype(np.int64)
+    pad_pattern = np.zeros(nxp * nyp * n_off, dtype=pattern.dtype)
+    pad_pattern[pad_node[u] * n_off + o] = pattern
+    return pad_node, pad_delta, pad_length, pad_pattern, nxp * nyp
 
 
 def _doubled(coord: np.ndarray, scale: int) -> np.ndarray:
@@ -202,6 +245,11 @@ def lattice_geometry(rows: int, cols: int, k: int, max_offset: int) -> LatticeGe
     indptr = np.zeros(n_nodes + 1, dtype=np.int32)
     np.cumsum(np.bincount(both_src, minlength=n_nodes), out=indptr[1:])
     edge = np.concatenate([np.arange(src.size)] * 2)[order]
+    csr_indices = np.concatenate([dst, src])[order].astype(np.int32)
+    csr_pattern = inverse.reshape(-1)[edge].astype(
+        np.int16 if patterns.shape[0] < 2**15 else np.int32)  # small: the hot loop reads it
+    pad_node, pad_delta, pad_length, pad_pattern, n_padded = _padded_neighbours(
+        nx, ny, max_offset, indptr, csr_indices, csr_pattern, length[edge])
     geo = LatticeGeometry(
         nx=nx,
         ny=ny,
@@ -221,16 +269,20 @@ def lattice_geometry(rows: int, cols: int, k: int, max_offset: int) -> LatticeGe
         length=length,
         mid_patterns=np.ascontiguousarray(patterns).astype(np.int32),
         mid_inverse=inverse.reshape(-1).astype(np.intp),
-        csr_indices=np.concatenate([dst, src])[order].astype(np.int32),
+        csr_indices=csr_indices,
         csr_indptr=indptr,
         csr_edge=edge,
         csr_length=length[edge],
-        csr_pattern=inverse.reshape(-1)[edge].astype(
-            np.int16 if patterns.shape[0] < 2**15 else np.int32),  # small: the hot loop reads it
+        csr_pattern=csr_pattern,
+        pad_node=pad_node,
+        pad_delta=pad_delta,
+        pad_length=pad_length,
+        pad_pattern=pad_pattern,
+        n_padded=n_padded,
     )
     for arr in (geo.xs, geo.ys, geo.node_q, geo.src, geo.dst, geo.length, geo.mid_patterns,
                 geo.mid_inverse, geo.csr_indices, geo.csr_indptr, geo.csr_edge, geo.csr_length,
-                geo.csr_pattern):
+                geo.csr_pattern, geo.pad_node, geo.pad_delta, geo.pad_length, geo.pad_pattern):
         arr.setflags(write=False)
     return geo
 
