@@ -249,10 +249,14 @@ class DistanceField:
         P = np.asarray(points, dtype=float)
         if P.ndim == 0 or P.shape[-1] != 2:
             raise ValueError(f"points must have shape (..., 2), got shape {P.shape}")
-        nx, ny = self.xs.size, self.ys.size
-        x0, y0, x1, y1 = self.xs[0], self.ys[0], self.xs[-1], self.ys[-1]
-        sx = (nx - 1) / (x1 - x0)
-        sy = (ny - 1) / (y1 - y0)
+        consts = self.__dict__.get("_locate_constants")
+        if consts is None:  # Python floats of the lattice's numbers (the same values)
+            nx, ny = self.xs.size, self.ys.size
+            x0, y0, x1, y1 = self.xs[0], self.ys[0], self.xs[-1], self.ys[-1]
+            consts = (nx, ny, *(float(c) for c in (x0, y0, x1, y1, (nx - 1) / (x1 - x0),
+                                                   (ny - 1) / (y1 - y0))))
+            object.__setattr__(self, "_locate_constants", consts)
+        nx, ny, x0, y0, x1, y1, sx, sy = consts
         # clip to W with maximum/minimum (np.clip's wrapper costs more than the work here)
         u = np.maximum(P[..., 0], x0, out=np.empty(P.shape[:-1]))
         np.minimum(u, x1, out=u)
@@ -262,22 +266,46 @@ class DistanceField:
         np.minimum(v, y1, out=v)
         v -= y0
         v *= sy
-        if not (
-            np.isfinite(np.add.reduce(u, axis=None)) and np.isfinite(np.add.reduce(v, axis=None))
-        ):
+        # NaN survives the clip (inf does not): the sums are finite iff every point is
+        if not math.isfinite(np.add.reduce(u, axis=None) + np.add.reduce(v, axis=None)):
             raise ValueError("points must be finite (got NaN or inf)")
-        i = np.minimum(u.astype(np.intp), nx - 2)
-        j = np.minimum(v.astype(np.intp), ny - 2)
+        i = u.astype(np.intp)
+        np.minimum(i, nx - 2, out=i)
+        j = v.astype(np.intp)
+        np.minimum(j, ny - 2, out=j)
         u -= i
         v -= j
         return i, j, u, v
 
     def __call__(self, points: Any) -> np.ndarray:
-        """``S`` at ``points`` (..., 2) -> (...,): bilinear on the lattice, ``W``-clipped."""
+        """``S`` at ``points`` (..., 2) -> (...,): bilinear on the lattice, ``W``-clipped.
+
+        ``lower = v00 + tx (v10 - v00)``, ``upper = v01 + tx (v11 - v01)``, ``S = lower + ty
+        (upper - lower)``; on a grid scene's lattice the corner values and differences of each
+        square come from one table (built on first use, the same numbers).
+        """
         i, j, tx, ty = self._locate(points)
-        V = self.values.ravel()
         nx = self.xs.size
         f = j * nx + i
+        if self.free_nodes is None and f.ndim:
+            corners = self.__dict__.get("_corners")
+            if corners is None:  # [v00, v10 - v00, v01, v11 - v01] of every square's corner f
+                V = self.values.ravel()
+                m = V.size - nx - 1
+                corners = np.stack([V[:m], V[1:m + 1] - V[:m], V[nx:nx + m],
+                                    V[nx + 1:nx + 1 + m] - V[nx:nx + m]])
+                corners.setflags(write=False)
+                object.__setattr__(self, "_corners", corners)
+            v00, d0, v01, d1 = corners.take(f, axis=1)
+            lower = tx * d0
+            lower += v00
+            upper = tx * d1
+            upper += v01
+            upper -= lower
+            upper *= ty
+            upper += lower
+            return upper
+        V = self.values.ravel()
         v00 = V[f]
         v10 = V[f + 1]
         v01 = V[f + nx]

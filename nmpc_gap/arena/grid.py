@@ -177,16 +177,115 @@ def probe_indices(P: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, ..
     mask are blocked, and in a closed goal iff any of the four is a goal.
     """
     rows, cols = shape
-    w, h = cell_size(shape)
-    ux = (P[..., 0] - WORKSPACE_LOW[0]) / w
-    uy = (P[..., 1] - WORKSPACE_LOW[1]) / h
-    tx, ty = EDGE_TOLERANCE / w, EDGE_TOLERANCE / h
+    w, h, tx, ty = _probe_scales(shape)
+    ux = (P[..., 0] - _LOW_X) / w
+    uy = (P[..., 1] - _LOW_Y) / h
     # clip to [-1, n] (the padding) before the int cast; NaN / far-away points land outside
-    c_lo = np.clip(np.floor(ux - tx), -1, cols).astype(np.intp) + 1
-    c_hi = np.clip(np.floor(ux + tx), -1, cols).astype(np.intp) + 1
-    r_lo = np.clip(np.floor(uy - ty), -1, rows).astype(np.intp) + 1
-    r_hi = np.clip(np.floor(uy + ty), -1, rows).astype(np.intp) + 1
+    # (np.minimum / np.maximum: np.clip's wrapper costs more than the work on a few points)
+    c_lo = np.minimum(np.maximum(np.floor(ux - tx), -1), cols).astype(np.intp) + 1
+    c_hi = np.minimum(np.maximum(np.floor(ux + tx), -1), cols).astype(np.intp) + 1
+    r_lo = np.minimum(np.maximum(np.floor(uy - ty), -1), rows).astype(np.intp) + 1
+    r_hi = np.minimum(np.maximum(np.floor(uy + ty), -1), rows).astype(np.intp) + 1
     return r_lo, r_hi, c_lo, c_hi
+
+
+_LOW_X, _LOW_Y = WORKSPACE_LOW.tolist()
+_PROBE: dict[tuple[int, int], tuple[float, float, float, float]] = {}
+
+
+def _probe_scales(shape: tuple[int, int]) -> tuple[float, float, float, float]:
+    """``(w, h, EDGE_TOLERANCE / w, EDGE_TOLERANCE / h)`` of :func:`cell_size` over ``W``."""
+    hit = _PROBE.get(shape)
+    if hit is None:
+        w, h = cell_size(shape)
+        hit = _PROBE[shape] = (w, h, EDGE_TOLERANCE / w, EDGE_TOLERANCE / h)
+    return hit
+
+
+_ROLLED: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def _rolled(pad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``pad`` flattened and rolled: ``[r * (cols + 2) + c]`` is ``pad[r + 1, c + 1]`` for ``r``
+    in ``[-1, rows]`` and ``c`` in ``[-1, cols]`` (negative indices wrap); and the same with the
+    border cleared. Cached per array."""
+    hit = _ROLLED.get(id(pad))
+    if hit is not None and hit[0] is pad:
+        return hit[1], hit[2]
+    if len(_ROLLED) > 512:
+        _ROLLED.clear()
+    inner = np.zeros_like(pad)
+    inner[1:-1, 1:-1] = pad[1:-1, 1:-1]
+    shift = -(pad.shape[1] + 1)
+    hit = (pad, np.roll(pad.reshape(-1), shift), np.roll(inner.reshape(-1), shift))
+    _ROLLED[id(pad)] = hit
+    return hit[1], hit[2]
+
+
+def probe_obstacle(pad: np.ndarray, x: np.ndarray, y: np.ndarray, shape: tuple[int, int],
+                   *, outside: bool) -> np.ndarray:
+    """Bool (``x.shape``) of the points ``(x, y)`` on a ``shape`` grid over ``W`` with the padded
+    obstacle mask ``pad`` (:func:`padded_masks`; its border is blocked): all four cells
+    :func:`probe_indices` probes are blocked and the point is in ``W`` (``outside=False``: the
+    open obstacle set of :meth:`~nmpc_gap.arena.scene.Scene.in_obstacle`), or all four are
+    blocked or the point is outside ``W`` (``outside=True``: where the barrier is -5).
+
+    The arithmetic of :func:`probe_indices` (the same floor, clip and cast of the same numbers)
+    and :func:`in_workspace`. When no point lies within the tolerance of a cell line the four
+    probed cells are one cell, and a point is outside ``W`` exactly when that cell is in the
+    border (``u = (x - x_0) / w`` is below 0 or above ``cols`` by more than the tolerance, or
+    within it of a line); then one look-up per point answers both (the border blocked for
+    ``outside``, cleared for the obstacle set).
+    """
+    rows, cols = shape
+    w, h, tx, ty = _probe_scales(shape)
+    ux = np.subtract(x, _LOW_X)
+    ux /= w
+    uy = np.subtract(y, _LOW_Y)
+    uy /= h
+    c_lo = ux - tx
+    np.floor(c_lo, out=c_lo)
+    ux += tx
+    c_hi = np.floor(ux, out=ux)
+    r_lo = uy - ty
+    np.floor(r_lo, out=r_lo)
+    uy += ty
+    r_hi = np.floor(uy, out=uy)
+    # (NaN differs from itself: such points take the four-cell branch)
+    one = not (np.count_nonzero(c_lo != c_hi) or np.count_nonzero(r_lo != r_hi))
+    for a, n in ((c_lo, cols), (r_lo, rows)) if one else (
+            (c_lo, cols), (c_hi, cols), (r_lo, rows), (r_hi, rows)):
+        np.maximum(a, -1.0, out=a)  # clip to [-1, n] (the padding)
+        np.minimum(a, n, out=a)
+    blocked, inner = _rolled(pad)
+    stride = cols + 2
+    r_lo *= stride
+    if one:
+        r_lo += c_lo
+        return (blocked if outside else inner)[r_lo.astype(np.intp)]
+    r_hi *= stride
+    out = blocked[(r_lo + c_lo).astype(np.intp)]
+    out &= blocked[(r_lo + c_hi).astype(np.intp)]
+    out &= blocked[(r_hi + c_lo).astype(np.intp)]
+    out &= blocked[(r_hi + c_hi).astype(np.intp)]
+    inside = inside_xy(x, y)
+    if outside:
+        out |= ~inside
+    else:
+        out &= inside
+    return out
+
+
+def inside_xy(x: np.ndarray, y: np.ndarray, low: np.ndarray = WORKSPACE_LOW,
+              high: np.ndarray = WORKSPACE_HIGH) -> np.ndarray:
+    """Bool (``x.shape``): :func:`in_workspace` of the points ``(x, y)`` (the same comparisons)."""
+    lx, ly = low.tolist()
+    hx, hy = high.tolist()
+    m = np.greater_equal(x, lx)
+    m &= x <= hx
+    m &= y >= ly
+    m &= y <= hy
+    return m
 
 
 def cell_index(
@@ -231,4 +330,8 @@ def in_workspace(
     P: np.ndarray, low: np.ndarray = WORKSPACE_LOW, high: np.ndarray = WORKSPACE_HIGH
 ) -> np.ndarray:
     """Bool (...,): points ``P`` (..., 2) inside the closed workspace ``[low, high]`` (``W``)."""
+    if (P.ndim >= 2 and P.dtype == np.float64 and type(low) is np.ndarray
+            and type(high) is np.ndarray and low.dtype == np.float64
+            and high.dtype == np.float64 and low.shape == (2,) and high.shape == (2,)):
+        return inside_xy(P[..., 0], P[..., 1], low, high)  # the same comparisons
     return np.all((P >= low) & (P <= high), axis=-1)

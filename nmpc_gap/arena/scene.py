@@ -344,9 +344,12 @@ class Scene(SerializableCertificate):
             return geometry.in_union_interior(P, self.obstacle_regions, self.workspace_low,
                                               self.workspace_high, EDGE_TOLERANCE)
         pad, _ = self.padded_masks
-        r_lo, r_hi, c_lo, c_hi = grid.probe_indices(P, self.grid_shape)
-        blocked = pad[r_lo, c_lo] & pad[r_lo, c_hi] & pad[r_hi, c_lo] & pad[r_hi, c_hi]
-        return blocked & grid.in_workspace(P)
+        if P.ndim < 2:
+            r_lo, r_hi, c_lo, c_hi = grid.probe_indices(P, self.grid_shape)
+            blocked = pad[r_lo, c_lo] & pad[r_lo, c_hi] & pad[r_hi, c_lo] & pad[r_hi, c_hi]
+            return blocked & grid.in_workspace(P)
+        x, y = P[..., 0], P[..., 1]  # the same numbers, fewer numpy calls
+        return grid.probe_obstacle(pad, x, y, self.grid_shape, outside=False)
 
     def in_goal(self, points: Any) -> np.ndarray:
         """Bool (...,): ``points`` inside a closed goal cell (edges and corners included)."""
@@ -556,12 +559,12 @@ def barrier(
         raise ValueError(
             f"other_positions must have shape (m, 2) or (..., m, 2), got shape {O.shape}"
         )
-    blocked = scene.in_obstacle(P) | ~scene.in_workspace(P)
+    blocked = _blocked(scene, P)
     if O.shape[-2] == 0:
         h = np.full(P.shape[:-1], scene.workspace_diagonal)
     else:
         try:
-            lead = np.broadcast_shapes(P.shape[:-1], O.shape[:-2])
+            np.broadcast_shapes(P.shape[:-1], O.shape[:-2])
         except ValueError:
             raise ValueError(
                 f"other_positions' leading shape {O.shape[:-2]} does not broadcast against "
@@ -573,9 +576,17 @@ def barrier(
         else:
             extra = radius_excess(scene.agent_radius, scene.other_radii, O.shape[-2])
             h = np.min(np.sqrt(np.einsum("...i,...i->...", d, d)) - extra, axis=-1) - margin
-        h = np.broadcast_to(h, lead)
-        blocked = np.broadcast_to(blocked, lead)
+        # h has the leading shape already; np.where broadcasts ``blocked`` against it
     return np.where(blocked, BARRIER_OBSTACLE_VALUE, h)
+
+
+def _blocked(scene: Scene, P: np.ndarray) -> np.ndarray:
+    """``scene.in_obstacle(P) | ~scene.in_workspace(P)``; on a grid scene as ``all four probed
+    cells blocked or outside W`` (the same booleans: ``(b & w) | ~w == b | ~w``)."""
+    if type(scene) is not Scene or not scene.is_grid or P.ndim < 2:  # (a subclass's own tests)
+        return scene.in_obstacle(P) | ~scene.in_workspace(P)
+    x, y = P[..., 0], P[..., 1]
+    return grid.probe_obstacle(scene.padded_masks[0], x, y, scene.grid_shape, outside=True)
 
 
 def nearest_distance(position: np.ndarray, others: np.ndarray) -> float:

@@ -222,33 +222,57 @@ def lyapunov_rollout(
     dt = check_positive_float("dt", dt)
     kv = check_nonnegative_float("linear_gain", linear_gain)
     kw = check_nonnegative_float("angular_gain", angular_gain)
-    # a few in-place numpy calls per step on (n,) rows; out[j] holds step j's x row and y row
+    return rollout_rows(x0, W, H, dt, kv, kw).transpose(0, 2, 1)
+
+
+def rollout_rows(x0: np.ndarray, W: np.ndarray, horizon: int, dt: float, kv: float, kw: float,
+                 *, coordinates_first: bool = False) -> np.ndarray:
+    """:func:`lyapunov_rollout` (unchecked arguments) as ``(H, 2, n)``: ``[j, 0]`` the x row and
+    ``[j, 1]`` the y row of step ``j + 1`` (``coordinates_first``: as ``(2, H, n)``, ``[0, j]``
+    and ``[1, j]``).
+
+    Per step ``dx = w_x - x``, ``dy = w_y - y``, ``v dt = clip((dx cos + dy sin) k_v dt)``,
+    ``omega dt = clip((dy cos - dx sin) k_w dt)``, ``p += v dt (cos, sin)``, ``theta += omega
+    dt``: a few in-place numpy calls per step on contiguous ``(n,)`` rows with scalar operands
+    (numpy's fastest loops), the clip as ``np.maximum`` then ``np.minimum``.
+    """
     wx, wy = W[:, 0], W[:, 1]
     n = wx.shape[0]
     vmax, wmax = float(U_HIGH[0]) * dt, float(U_HIGH[1]) * dt
-    out = np.empty((H, 2, n))
+    kv_dt, kw_dt = kv * dt, kw * dt
+    if coordinates_first:
+        out = np.empty((2, horizon, n))
+        xs, ys = out
+    else:
+        out = np.empty((horizon, 2, n))
+        xs, ys = out[:, 0], out[:, 1]
     px, py, th = float(x0[0]), float(x0[1]), float(x0[2])
     cos_t, sin_t = math.cos(th), math.sin(th)
     dx = wx - px
     dy = wy - py
     v = dx * cos_t
-    v += dy * sin_t
-    om = dy * cos_t
-    om -= dx * sin_t
-    v *= kv * dt  # v dt and omega dt: the step's displacement and turn
-    om *= kw * dt
-    np.clip(v, -vmax, vmax, out=v)
-    np.clip(om, -wmax, wmax, out=om)
-    x, y = out[0]
+    tmp = dy * sin_t
+    v += tmp
+    om = np.multiply(dy, cos_t)
+    np.multiply(dx, sin_t, out=tmp)
+    om -= tmp
+    v *= kv_dt  # v dt and omega dt: the step's displacement and turn
+    om *= kw_dt
+    np.maximum(v, -vmax, out=v)
+    np.minimum(v, vmax, out=v)
+    np.maximum(om, -wmax, out=om)
+    np.minimum(om, wmax, out=om)
+    x, y = xs[0], ys[0]
     np.multiply(v, cos_t, out=x)
     x += px
     np.multiply(v, sin_t, out=y)
     y += py
     heading = om + th
-    tmp = np.empty(n)
-    for j in range(1, H):
-        C = np.cos(heading)
-        S = np.sin(heading)
+    C = np.empty(n)
+    S = np.empty(n)
+    for j in range(1, horizon):
+        np.cos(heading, out=C)
+        np.sin(heading, out=S)
         np.subtract(wx, x, out=dx)
         np.subtract(wy, y, out=dy)
         np.multiply(dx, C, out=v)
@@ -257,15 +281,17 @@ def lyapunov_rollout(
         np.multiply(dy, C, out=om)
         np.multiply(dx, S, out=tmp)
         om -= tmp
-        v *= kv * dt
-        om *= kw * dt
-        np.clip(v, -vmax, vmax, out=v)
-        np.clip(om, -wmax, wmax, out=om)
-        nx_, ny_ = out[j]
+        v *= kv_dt
+        om *= kw_dt
+        np.maximum(v, -vmax, out=v)
+        np.minimum(v, vmax, out=v)
+        np.maximum(om, -wmax, out=om)
+        np.minimum(om, wmax, out=om)
+        nx_, ny_ = xs[j], ys[j]
         np.multiply(v, C, out=nx_)
         nx_ += x
         np.multiply(v, S, out=ny_)
         ny_ += y
         x, y = nx_, ny_
         heading += om
-    return out.transpose(0, 2, 1)
+    return out

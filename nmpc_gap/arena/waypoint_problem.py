@@ -18,12 +18,24 @@ import numpy as np
 from nmpc_gap.arena import geometry
 from nmpc_gap.arena.distance_field import DistanceField, distance_field
 from nmpc_gap.arena.fallback import fallback_controls, safest_control
-from nmpc_gap.arena.grid import EDGE_TOLERANCE, WORKSPACE_HIGH, WORKSPACE_LOW
+from nmpc_gap.arena.grid import (
+    EDGE_TOLERANCE,
+    WORKSPACE_HIGH,
+    WORKSPACE_LOW,
+    probe_obstacle,
+)
 from nmpc_gap.arena.kernel_support import kernel_unsupported
 from nmpc_gap.arena.scene import Scene, barrier
 from nmpc_gap.arena.unicycle import U_HIGH, U_LOW, lyapunov_rollout
 from nmpc_gap.arena.visibility import obstacle_boxes
 from nmpc_gap.arena.waypoint_config import MPCConfig
+from nmpc_gap.arena.waypoint_numpy import (
+    Reach,
+    clear_sight_blocked,
+    grid_reach,
+    near_indices,
+    rollout_safe,
+)
 from nmpc_gap.certify.spaces import Annulus
 
 __all__ = ["WaypointProblem", "Kernels", "numba_kernels", "check_positions", "KERNELS",
@@ -139,19 +151,6 @@ def _pack_params(config: MPCConfig, cell: tuple[float, float]) -> np.ndarray:
     ])  # fmt: skip
     params.setflags(write=False)
     return params
-
-
-def _any_blocked(lay: Layout, x: float, y: float, half: float) -> bool:
-    """Some cell of the padded obstacle mask (or its blocked border) meets ``x, y +- half``."""
-    pad = lay.pad
-    rows, cols = pad.shape[0] - 2, pad.shape[1] - 2
-    w, h = lay.cell
-    lx, ly = float(WORKSPACE_LOW[0]), float(WORKSPACE_LOW[1])
-    c0 = int(min(max(math.floor((x - half - lx) / w), -1), cols)) + 1
-    c1 = int(min(max(math.floor((x + half - lx) / w), -1), cols)) + 1
-    r0 = int(min(max(math.floor((y - half - ly) / h), -1), rows)) + 1
-    r1 = int(min(max(math.floor((y + half - ly) / h), -1), rows)) + 1
-    return bool(pad[r0:r1 + 1, c0:c1 + 1].any())
 
 
 def goal_distance2(centres: np.ndarray, waypoints: np.ndarray) -> np.ndarray:
@@ -346,44 +345,68 @@ class WaypointProblem:
         W = np.asarray(waypoints, dtype=float)
         if self._kernels is not None:
             return self._feasible_compiled(W)
+        if self._builtin and W.ndim == 2 and W.shape[1] == 2:
+            return self._feasible_grid(W)
         c = self.config
         reach = self._reach()
-        ok = ~self.scene.in_obstacle(W) if reach[1] else np.ones(W.shape[0], dtype=bool)
-        if c.line_of_sight and len(reach[2]):
+        ok = ~self.scene.in_obstacle(W) if reach.waypoint else np.ones(W.shape[0], dtype=bool)
+        regions = self._near_regions() if c.line_of_sight else ()
+        if regions:
             idx = np.flatnonzero(ok)
             A = np.broadcast_to(self.state[:2], (idx.size, 2))
-            ok[idx] = ~geometry.segment_enters(A, W[idx], reach[2], EDGE_TOLERANCE)
-        if reach[0]:
+            ok[idx] = ~geometry.segment_enters(A, W[idx], regions, EDGE_TOLERANCE)
+        if reach.rollout:
             idx = np.flatnonzero(ok)
             h = barrier(self.rollout(W[idx]), self.scene, self._others_at, c.barrier_margin)
             ok[idx] = np.all(h >= 0.0, axis=0)
         return ok
 
-    def _reach(self) -> tuple[bool, bool, tuple]:
-        """``(rollout needed, waypoint obstacle test needed, obstacle regions near the robot)``
-        (see :meth:`feasible`); everything when the reach bounds do not apply."""
+    def _feasible_grid(self, W: np.ndarray) -> np.ndarray:
+        """:meth:`feasible` of the built-in model on a grid scene, ``W`` (n, 2): the same tests
+        with the same arithmetic, each only where :meth:`_reach` says it can fail (as the numba
+        kernel: walls, obstacle cells and other agents apart)."""
+        c = self.config
+        reach = self._reach()
+        lay = self._layout
+        if reach.waypoint:  # Scene.in_obstacle of a grid scene
+            x, y = W[:, 0], W[:, 1]
+            ok = probe_obstacle(lay.pad, x, y, self.scene.grid_shape, outside=False)
+            np.logical_not(ok, out=ok)
+        else:
+            ok = np.ones(W.shape[0], dtype=bool)
+        if c.line_of_sight:
+            near = near_indices(lay, self.state, c.r_max)
+            if near:
+                clear_sight_blocked(self.state, W, lay, near, ok)
+        if reach.rollout:
+            kept = np.count_nonzero(ok)
+            args = (c, reach, self.others, self._trajectory, lay.pad, self.scene.grid_shape)
+            if kept * 4 <= W.shape[0] * 3:  # many infeasible already: roll out the rest only
+                idx = ok.nonzero()[0]
+                if kept:
+                    ok[idx] = rollout_safe(self.state, W[idx], *args)
+            else:
+                ok &= rollout_safe(self.state, W, *args)
+        return ok
+
+    def _near_regions(self) -> tuple:
+        """The obstacle regions the segment to a waypoint can meet: within ``r_max`` (plus a
+        slack) of the robot for the built-in model on a grid scene, else all of them."""
         lay = self._layout
         if not self._builtin:
-            return True, True, lay.regions
-        c = self.config
-        x, y = float(self.state[0]), float(self.state[1])
-        slack = 1e-6
-        reach = c.horizon * float(U_HIGH[0]) * c.dt + slack
-        low, high = WORKSPACE_LOW, WORKSPACE_HIGH
-        walls = not (low[0] <= x - reach and x + reach <= high[0]
-                     and low[1] <= y - reach and y + reach <= high[1])
-        rollout = walls or _any_blocked(lay, x, y, reach)
-        if not rollout and self.others.shape[0]:
-            o = self.others_trajectory
-            d = np.hypot(x - o[..., 0], y - o[..., 1])  # (H, m)
-            steps = (np.arange(1, c.horizon + 1) * (float(U_HIGH[0]) * c.dt))[:, None]
-            rollout = bool(np.any(d - steps - slack <= c.barrier_margin))
-        r = c.r_max + slack
-        b = lay.region_bounds
-        near = np.flatnonzero((b[:, 0] <= x + r) & (b[:, 2] >= x - r)
-                              & (b[:, 1] <= y + r) & (b[:, 3] >= y - r))
-        regions = tuple(lay.regions[i] for i in near)
-        return rollout, _any_blocked(lay, x, y, r), regions
+            return lay.regions
+        return tuple(lay.regions[i] for i in near_indices(lay, self.state, self.config.r_max))
+
+    def _reach(self) -> Reach:
+        """Which tests of :meth:`feasible` can fail (:func:`~nmpc_gap.arena.waypoint_numpy.
+        grid_reach`): all of them when the reach bounds do not apply (not the built-in model
+        on a grid scene). Cached."""
+        reach = self.__dict__.get("_reach_cache")
+        if reach is None:
+            reach = Reach(True, True, True, True, True) if not self._builtin else grid_reach(
+                self.config, self.state, self._layout, self.others, self._trajectory)
+            self._reach_cache = reach
+        return reach
 
     def _feasible_compiled(self, W: np.ndarray) -> np.ndarray:
         assert self._kernels is not None

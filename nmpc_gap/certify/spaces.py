@@ -24,6 +24,8 @@ from nmpc_gap.certify._validation import (
 
 __all__ = ["Space", "Box", "Annulus", "Permutations", "Finite", "check_space"]
 
+_TWO_PI = 2.0 * math.pi
+
 
 @runtime_checkable
 class Space(Protocol):
@@ -247,19 +249,23 @@ class Annulus:
     def _sample_ring(self, n: int, g: np.random.Generator) -> np.ndarray:
         # inverse CDF of the radius for uniform area: r^2 uniform in [r_min^2, r_max^2]
         u = g.random((2, n))
-        r, t = u
-        r *= self.r_max**2 - self.r_min**2
-        r += self.r_min**2
+        r = u[0]
+        t = u[1]
+        r_min2 = self.r_min**2
+        r *= self.r_max**2 - r_min2
+        r += r_min2
         np.sqrt(r, out=r)
-        t *= 2.0 * math.pi
+        t *= _TWO_PI
         out = np.empty((n, 2))
-        x, y = out[:, 0], out[:, 1]
+        x = out[:, 0]
+        y = out[:, 1]
         np.cos(t, out=x)
         np.sin(t, out=y)
         x *= r
         y *= r
-        x += self.center[0]
-        y += self.center[1]
+        cx, cy = self.center.tolist()  # (the same float64 additions as with numpy scalars)
+        x += cx
+        y += cy
         return out
 
     def sample(self, n: int, rng: Any = None) -> np.ndarray:
@@ -268,6 +274,8 @@ class Annulus:
         if not self._clipped:
             return self._sample_ring(n, g)
         lo, hi = self.bounds
+        lx, ly = np.asarray(lo, dtype=float).tolist()  # the same comparisons, per coordinate
+        hx, hy = np.asarray(hi, dtype=float).tolist()
         out = np.empty((n, 2))
         filled = 0
         draw = n
@@ -275,7 +283,12 @@ class Annulus:
             if filled >= n:
                 break
             cand = self._sample_ring(max(draw, 16), g)
-            keep = cand[np.all((cand >= lo) & (cand <= hi), axis=1)]
+            x, y = cand[:, 0], cand[:, 1]
+            inside = x >= lx
+            inside &= x <= hx
+            inside &= y >= ly
+            inside &= y <= hy
+            keep = cand[inside]
             take = min(len(keep), n - filled)
             out[filled : filled + take] = keep[:take]
             filled += take
