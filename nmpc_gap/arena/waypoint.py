@@ -202,10 +202,13 @@ class PercentileMPC:
         """Pick a waypoint by percentile optimisation and return the control to apply.
 
         The step is :func:`~nmpc_gap.certify.percentile.percentile_minimize` of
-        :meth:`WaypointProblem.cost` over its annulus, written out (draw and cost in
-        :meth:`WaypointProblem.sample_costs`, one compiled call with numba; then the core's
+        :meth:`WaypointProblem.cost` over its annulus with the goal tie-break, written out:
+        with numba the whole step (draw transform, cost, choice, control) is one compiled call
+        (:class:`~nmpc_gap.arena.waypoint_step.CompiledStep`, no problem object); otherwise
+        :meth:`WaypointProblem.sample_costs`, the core's
         :func:`~nmpc_gap.certify._validation.check_costs` and
-        :func:`~nmpc_gap.certify.percentile.result_from_costs`): the same samples and answer.
+        :func:`~nmpc_gap.certify.percentile.result_from_costs`. Either way the same samples
+        and answer (tested).
         """
         g = self._rng if rng is None else as_generator(rng)
         compiled = self._fast_steps()[0]
