@@ -156,7 +156,8 @@ def check_cell(row: Any, col: Any, shape: tuple[int, int]) -> tuple[int, int]:
 def padded_masks(
     obstacle_mask: np.ndarray, goal_mask: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The ``(rows, cols)`` masks with a one-cell border: ``(rows + 2, cols + 2)`` bool each.
+    """The ``(rows, cols)`` masks with a one-cell border: ``(rows + 2, cols + 2)`` bool each,
+    read-only.
 
     The border makes probe indices -1 and ``rows`` / ``cols`` valid. For obstacles the border is
     blocked (outside ``W``), so an obstacle edge lying on ``W``'s boundary is inside the blocked
@@ -167,6 +168,8 @@ def padded_masks(
     pad_obs[1:-1, 1:-1] = obstacle_mask
     pad_goal = np.zeros_like(pad_obs)
     pad_goal[1:-1, 1:-1] = goal_mask
+    for m in (pad_obs, pad_goal):  # read-only: per-array caches (probe tables) stay valid
+        m.setflags(write=False)
     return pad_obs, pad_goal
 
 
