@@ -171,6 +171,12 @@ class PercentileMPC:
         mpc.attach(cert)
         return mpc
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled without the compiled steps' per-scene caches (rebuilt on first use)."""
+        state = self.__dict__.copy()
+        state["_steps"] = None
+        return state
+
     # ------------------------------------------------------------------ solving
     def _fast_steps(self) -> tuple[CompiledStep | None, BatchStep]:
         """The compiled single step (None: the problem object's path) and the batched step of

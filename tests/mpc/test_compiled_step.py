@@ -123,3 +123,17 @@ def test_compiled_step_checks_its_input_as_the_problem_does():
     with pytest.raises(ValueError, match="others_velocity must have shape"):
         PercentileMPC(MPCConfig(others_prediction="constant_velocity")).solve(
             scene.agent, scene, [[0.0, 0.0]], others_velocity=[[0.0, 0.0], [1.0, 1.0]])
+
+
+def test_a_pickled_controller_drops_its_caches_and_steps_the_same():
+    import pickle
+
+    mpc = PercentileMPC(rng=3)
+    scenes = [sample_scene(600 + s) for s in range(20)]
+    for scene in scenes:
+        mpc.solve(scene.agent, scene)
+    copy = pickle.loads(pickle.dumps(mpc))
+    assert copy._steps is None and len(pickle.dumps(mpc)) < 100_000
+    a, b = mpc.solve(scenes[0].agent, scenes[0]), copy.solve(scenes[0].agent, scenes[0])
+    np.testing.assert_array_equal(a.result.samples, b.result.samples)  # the generator's state
+    np.testing.assert_array_equal(a.control, b.control)
