@@ -43,7 +43,8 @@ LIMITS.setflags(write=False)
 _NO_UNIFORMS = np.empty((2, 0))
 NOT_FINITE_AGENT = -2
 """What :func:`~nmpc_gap.arena.numba_kernels.step_choose` returns for a non-finite agent."""
-_CACHE_SIZE = 1024
+_CACHE_SIZE = 256
+"""Scenes a controller keeps the layout of (about 26 kB each; as many as `scene_layout` caches)."""
 
 
 @functools.cache
