@@ -40,7 +40,7 @@ from nmpc_gap.certify.spaces import Annulus
 
 __all__ = ["WaypointProblem", "Kernels", "numba_kernels", "check_positions", "KERNELS",
            "goal_distance2", "unicycle_control", "fill_clipped", "predicted_others",
-           "kernel_params", "Layout", "scene_layout"]
+           "kernel_params", "Layout", "scene_layout", "annulus_clipped"]
 
 KERNELS = ("auto", "numpy", "numba")
 _NO_UNIFORMS = np.empty((2, 0))
@@ -205,6 +205,12 @@ def fill_clipped(kernels: Kernels, W: np.ndarray, params: np.ndarray,
     raise RuntimeError("Annulus.sample: the bounded annulus has (almost) no area")
 
 
+def annulus_clipped(x: float, y: float, r_max: float, low: Any, high: Any) -> bool:
+    """Whether the workspace ``[low, high]`` clips the annulus of outer radius ``r_max`` around
+    ``(x, y)`` (then it is drawn by rejection, :func:`fill_clipped`)."""
+    return x - r_max < low[0] or y - r_max < low[1] or x + r_max > high[0] or y + r_max > high[1]
+
+
 def _pose(name: str, value: Any) -> np.ndarray:
     x = np.asarray(value, dtype=float).reshape(-1)
     if x.shape != (3,) or not all(map(math.isfinite, x.tolist())):
@@ -292,8 +298,7 @@ class WaypointProblem:
         if not (low[0] <= x <= high[0] and low[1] <= y <= high[1]):
             raise ValueError(f"state must lie in the workspace W, got {self.state.tolist()}")
         self._space: Annulus | None = None
-        self._clipped = (x - c.r_max < low[0] or y - c.r_max < low[1]
-                         or x + c.r_max > high[0] or y + c.r_max > high[1])
+        self._clipped = annulus_clipped(x, y, c.r_max, low, high)
         lay = scene_layout(scene)
         self.field = lay.field
         self._layout = lay

@@ -27,6 +27,7 @@ from nmpc_gap.arena.waypoint_problem import (
     Layout,
     WaypointProblem,
     _pose,
+    annulus_clipped,
     fill_clipped,
     kernel_params,
     numba_kernels,
@@ -131,8 +132,7 @@ class CompiledStep:
         params[:3] = pose
         n = c.n_samples
         W = np.empty((n, 2))
-        r = c.r_max
-        if x - r < low[0] or y - r < low[1] or x + r > high[0] or y + r > high[1]:
+        if annulus_clipped(x, y, c.r_max, low, high):
             kernels = numba_kernels()
             assert kernels is not None  # SceneLayouts.get
             fill_clipped(kernels, W, params, rng)  # Annulus.sample's rejection rounds
