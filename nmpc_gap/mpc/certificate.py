@@ -467,12 +467,22 @@ class CalibrationCertificate(SerializableCertificate):
                                    "was given: refused")
         verify_digest(self.digest, self.signature, k)
 
+    @property
+    def units(self) -> str:
+        """Units of the cost, hence of ``bound`` and the gaps: ``config["units"]`` where the
+        family states them (:func:`nmpc_gap.mpc.family.family_config`), else ``"m"`` for the
+        arena (a path length) and ``"cost"`` for any other family."""
+        stated = self.config.get("units")
+        if isinstance(stated, str) and stated:
+            return stated
+        return "m" if self.family == ARENA_FAMILY else "cost"
+
     def summary(self) -> str:
         """A few readable lines."""
         signed = "unsigned" if self.signature is None else \
             f"signed {self.signature.get('scheme')} key {self.signature.get('key_id')}"
         return (
-            f"per-step optimality gap <= {self.bound:.4g} m with probability >= "
+            f"per-step optimality gap <= {self.bound:.4g} {self.units} with probability >= "
             f"{1 - self.epsilon:.4g} at confidence {self.confidence:.4g}\n"
             f"  R = {self.n_environments} environments ({self.states} states), N_p = "
             f"{self.n_samples}, rank {self.rank}, failures {self.failures}\n"

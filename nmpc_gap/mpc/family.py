@@ -11,7 +11,9 @@ A *family* is the distribution of the problems a controller meets, written as an
   ``{"horizon": 8}``); without it, the ``horizon`` and ``infeasible_cost`` of one probe instance
   (drawn with a fixed seed; up to three tried if ``sample`` raises) are recorded, when the
   instance has them;
-* optional ``reference(problem, rng)``: a better optimum value than the default reference.
+* optional ``reference(problem, rng)``: a better optimum value than the default reference;
+* optional ``units`` (str): the units of the cost, hence of the certified bound (default
+  ``"cost"``; the arena's are ``"m"``), recorded in the certificate's ``config``.
 
 A family's certificate records ``config = {"family": {"name", "identity_hash"}, "mpc":
 {"n_samples": N_p, **configuration}, "package_version"}`` (:func:`family_config`);
@@ -37,7 +39,7 @@ from nmpc_gap.mpc.certificate import (
 )
 
 __all__ = ["ARENA_FAMILY", "PROBE_SEED", "family_name", "identity_hash", "stated_configuration",
-           "family_config", "check_family", "check_attachable"]
+           "family_config", "family_units", "check_family", "check_attachable"]
 
 PROBE_SEED = 2**32 + 13
 """Seed of the one probe instance read by :func:`stated_configuration` (never a calibration
@@ -113,11 +115,26 @@ def family_config(family: Any, n_samples: int, configuration: dict[str, Any] | N
         raise ValueError(f"family name {ARENA_FAMILY!r} is reserved for the built-in arena "
                          "(nmpc_gap.calibration.ArenaFamily)")
     stated = stated_configuration(family) if configuration is None else configuration
-    return {
+    config = {
         "family": {"name": name, "identity_hash": identity_hash(family)},
         "mpc": {"n_samples": int(n_samples), **stated},
         "package_version": __version__,
     }
+    units = family_units(family)
+    if units is not None:
+        config["units"] = units
+    return config
+
+
+def family_units(family: Any) -> str | None:
+    """``family.units`` (a non-empty str), None when the family states none; else a TypeError."""
+    units = getattr(family, "units", None)
+    if units is None:
+        return None
+    if not isinstance(units, str) or not units.strip() or len(units) > 40:
+        raise TypeError(f"family.units must be a short non-empty str (e.g. 'm', 'rad', "
+                        f"'cost'), got {units!r:.60}")
+    return units
 
 
 def _mismatch(field: str, recorded: Any, actual: Any) -> CertificateMismatchError:
