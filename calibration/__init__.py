@@ -44,15 +44,17 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+from nmpc_gap.calibration.arena_family import ArenaFamily, ClosedLoopSettings
 from nmpc_gap.calibration.checkpoint import Checkpoint, CheckpointError
 from nmpc_gap.calibration.driver import calibrate, run_calibration
 from nmpc_gap.calibration.executors import DaskExecutor
-from nmpc_gap.calibration.family import ArenaFamily, load_family
-from nmpc_gap.calibration.family_reference import FamilyReferenceSettings
+from nmpc_gap.calibration.family import load_family
+from nmpc_gap.calibration.family_reference import FamilyReferenceSettings, default_reference
 from nmpc_gap.calibration.options import CalibrationOptions, ExecutionOptions
 from nmpc_gap.calibration.ranks import ConfidenceUnreachableError, RankChoice, choose_rank
+from nmpc_gap.calibration.references import Reference, ReferenceResult
 from nmpc_gap.calibration.run import CalibrationRun
-from nmpc_gap.calibration.spec import ClosedLoopSettings, DenseCheckSettings
+from nmpc_gap.calibration.spec import DenseCheckSettings
 from nmpc_gap.calibration.validation import (
     ValidationResult,
     save_validation,
@@ -62,12 +64,13 @@ from nmpc_gap.calibration.validation import (
 from nmpc_gap.certify.binomial import clopper_pearson
 
 if TYPE_CHECKING:  # pragma: no cover
+    from nmpc_gap.calibration.arena_reference import ArenaReference
     from nmpc_gap.calibration.bounds_provider import bounds_data
     from nmpc_gap.calibration.nlp import IpoptSettings
     from nmpc_gap.calibration.plots import plot_calibration, plot_gap_distribution, plot_validation
     from nmpc_gap.calibration.reference import (
+        ArenaSearchResult,
         DenseCheck,
-        ReferenceResult,
         ReferenceSettings,
         dense_check,
         reference_optimum,
@@ -79,7 +82,8 @@ _LAZY = {
     "reference_optimum": "reference",
     "dense_check": "reference",
     "ReferenceSettings": "reference",
-    "ReferenceResult": "reference",
+    "ArenaReference": "arena_reference",
+    "ArenaSearchResult": "reference",
     "DenseCheck": "reference",
     "IpoptSettings": "nlp",
     "plot_gap_distribution": "plots",
@@ -90,6 +94,10 @@ _LAZY = {
 
 __all__ = [
     "ArenaFamily",
+    "ArenaReference",
+    "ArenaSearchResult",
+    "Reference",
+    "default_reference",
     "FamilyReferenceSettings",
     "load_family",
     "bounds_data",

@@ -5,8 +5,9 @@ at confidence ``1 - (1 - epsilon)^R`` (:meth:`nmpc_gap.RepeatedGapCertificate.fr
 ``k``-th largest does at confidence ``P[Bin(R, epsilon) >= k]`` (``rank``, chosen by
 :func:`~nmpc_gap.calibration.ranks.choose_rank`).
 :func:`build_certificates` makes one :class:`~nmpc_gap.mpc.certificate.CalibrationCertificate`
-per ``N_p``, whose ``config`` is exactly ``PercentileMPC(config=MPCConfig(n_samples=N_p, ...),
-scene_distribution=...).configuration()``, so :meth:`PercentileMPC.from_certificate` accepts it.
+per ``N_p``, whose ``config`` is the family's ``certificate_config(N_p)`` (for the arena exactly
+``PercentileMPC(config=MPCConfig(n_samples=N_p, ...), scene_distribution=...).configuration()``,
+so :meth:`PercentileMPC.from_certificate` accepts it).
 Failed environments are counted and listed as ``[index, reason]``;
 :meth:`CalibrationCertificate.check_usable` then refuses the certificate.
 """
@@ -14,27 +15,21 @@ Failed environments are counted and listed as ``[index, reason]``;
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import asdict
 from typing import Any
 
 import numpy as np
 
 from nmpc_gap._version import __version__
-from nmpc_gap.calibration.family_environments import (
-    beat_search_figures,
-    dense_figures,
-    family_reference_figures,
-    improvement_figures,
-)
-from nmpc_gap.calibration.spec import RunSpec
+from nmpc_gap.calibration.references import DENSE_THRESHOLD
+from nmpc_gap.calibration.spec import RunSpec, reference_method
 from nmpc_gap.certify._validation import check_positive_int
+from nmpc_gap.certify.binomial import clopper_pearson_upper
 from nmpc_gap.certify.repeated import RepeatedGapCertificate
 from nmpc_gap.mpc.certificate import CalibrationCertificate, config_hash, gaps_digest
 
 __all__ = [
     "DENSE_THRESHOLD",
     "DENSE_TARGET",
-    "IPOPT_SUCCESS",
     "QUANTILE_METHOD",
     "gap_quantile",
     "split_records",
@@ -43,19 +38,8 @@ __all__ = [
     "build_certificates",
 ]
 
-DENSE_THRESHOLD = 1e-4
-"""A dense search "beats" a reference when it is lower by more than this (0.1 mm)."""
 DENSE_TARGET = 0.01
 """Target: fewer than 1 % of environments beaten by the dense check."""
-IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-"""IPOPT return statuses counted as converged."""
-
-REFERENCE_METHOD = (
-    "best of n_samples uniform samples and a polar grid of rim_points on the outer rim; IPOPT "
-    "from the top_k distinct candidates; exact-J local search from the best local_candidates "
-    "distinct points; value = min of the numpy J over every point and the percentile solution"
-)
-"""How the reference was searched, as the certificate's ``reference["method"]`` states it."""
 
 
 def split_records(records: Sequence[dict[str, Any]]
@@ -95,34 +79,54 @@ def gap_summary(g: np.ndarray) -> dict[str, Any]:
     }
 
 
-def _ipopt_figures(ok: list[dict[str, Any]], k: int) -> dict[str, Any]:
-    statuses: dict[str, int] = {}
-    iters: list[int] = []
-    ipopt_beat = 0
-    failed_at_reference = 0
-    for r in ok:
-        for st, v in zip(r["ipopt_status"][k], r["ipopt_values"][k], strict=True):
-            key = st if not st.startswith("exception") else "exception"
-            statuses[key] = statuses.get(key, 0) + 1
-            if key not in IPOPT_SUCCESS and v is not None and \
-                    v <= r["search_value"][k] + DENSE_THRESHOLD:
-                failed_at_reference += 1
-        iters.extend(r["ipopt_iterations"][k])
-        vals = [v for v in r["ipopt_values"][k] if v is not None]
-        if vals and min(vals) < r["best_sample"][k] - 1e-12:
-            ipopt_beat += 1
-    n_skipped = sum(1 for r in ok if not r["ipopt_status"][k] and r["search_value"][k] == 0.0)
-    n_solves = sum(statuses.values())
+def dense_figures(ok: Sequence[dict[str, Any]], k: int, spec: RunSpec, threshold: float,
+                  target: float) -> dict[str, Any]:
+    """The dense-check figures of the ``k``-th ``N_p`` over the successful records ``ok``."""
+    dense = [(r["index"], r["dense"][k]) for r in ok if r.get("dense")]
+    beaten = [(i, d["beaten_by"]) for i, d in dense if d["beaten_by"] > threshold]
+    n = len(dense)
     return {
-        "solves": n_solves,
-        "environments_skipped_at_zero_cost": n_skipped,
-        "failures": n_solves - sum(statuses.get(s, 0) for s in IPOPT_SUCCESS),
-        "exceptions": statuses.get("exception", 0),
-        "failures_ending_within_0.1mm_of_reference": failed_at_reference,
-        "statuses": dict(sorted(statuses.items())),
-        "iterations_mean": float(np.mean(iters)) if iters else 0.0,
-        "iterations_max": int(max(iters)) if iters else 0,
-        "beat_best_sample_fraction": ipopt_beat / len(ok) if ok else 0.0,
+        "n_checked": n,
+        "fraction": spec.dense.fraction,
+        "n_points": spec.dense.n_points,
+        "threshold": threshold,
+        "beaten_count": len(beaten),
+        "beaten_fraction": len(beaten) / n if n else None,
+        "beaten_fraction_upper95": clopper_pearson_upper(len(beaten), n, 0.95) if n else None,
+        "max_beaten_by": max((d["beaten_by"] for _, d in dense), default=0.0),
+        "beaten_indices": [int(i) for i, _ in beaten],
+        "target_fraction": target,
+    }
+
+
+def improvement_figures(ok: Sequence[dict[str, Any]], k: int, threshold: float,
+                        above_key: str) -> dict[str, Any]:
+    """How often and by how much the reference search beat the best uniform sample of the
+    ``k``-th ``N_p`` (by more than ``threshold`` under ``above_key``), and the references'
+    sources."""
+    sv = np.array([r["search_value"][k] for r in ok])
+    bs = np.array([r["best_sample"][k] for r in ok])
+    imp = bs - sv
+    sources: dict[str, int] = {}
+    for r in ok:
+        sources[r["source"][k]] = sources.get(r["source"][k], 0) + 1
+    return {
+        "improved_fraction": float(np.mean(imp > 1e-12)) if ok else 0.0,
+        above_key: float(np.mean(imp > threshold)) if ok else 0.0,
+        "improvement_mean": float(imp.mean()) if ok else 0.0,
+        "improvement_max": float(imp.max()) if ok else 0.0,
+        "source_counts": dict(sorted(sources.items())),
+    }
+
+
+def beat_search_figures(ok: Sequence[dict[str, Any]], k: int) -> dict[str, Any]:
+    """How often, and by how much at most, the percentile solution beat the search."""
+    sv = np.array([r["search_value"][k] for r in ok])
+    pct = np.array([r["percentile_cost"][k] for r in ok])
+    beat = pct < sv
+    return {
+        "count": int(beat.sum()),
+        "max_amount": float(np.max(sv[beat] - pct[beat])) if beat.any() else 0.0,
     }
 
 
@@ -130,27 +134,26 @@ def reference_figures(records: Sequence[dict[str, Any]], k: int,
                       spec: RunSpec) -> dict[str, Any]:
     """Reference-quality figures for the ``k``-th ``N_p`` of a run (into ``certificate.reference``).
 
-    ``improved``: how often and by how much the whole search beat the best of the
-    ``n_samples`` uniform samples (the paper's starting point); ``ipopt``: refinement statuses,
-    iterations, how many non-converged runs still ended within 0.1 mm of the reference (IPOPT
-    cycles across the kinks of the piecewise-bilinear ``S`` until ``max_iter``), and how often
-    IPOPT's best point beat the best sample; ``percentile_beat_search``:
-    environments where the percentile solution itself was lower than the search (the reference
-    then is the percentile solution, gap 0); ``dense_check``: the fraction of checked
-    environments in which a dense uniform search beat the reference by more than 0.1 mm (target
-    below 1 %), with its Clopper-Pearson 95 % upper limit.
+    ``settings`` and ``method`` of the reference; ``improved``: how often and by how much the
+    whole search beat the best of its uniform samples (the paper's starting point); the
+    reference's own figures (``reference.summarize``: the arena's IPOPT runs, the sampled
+    reference's polish runs); ``percentile_beat_search``: environments where the percentile
+    solution itself was lower than the search (the reference then is the percentile solution,
+    gap 0); ``dense_check``: the fraction of checked environments in which the check beat the
+    reference by more than :data:`DENSE_THRESHOLD` (target below 1 %), with its
+    Clopper-Pearson 95 % upper limit.
     """
-    if spec.family is not None:  # a family other than the arena: its own reference figures
-        return family_reference_figures(records, k, spec, threshold=DENSE_THRESHOLD,
-                                        target=DENSE_TARGET)
     ok, _ = split_records(records)
+    ref = spec.reference
+    key = getattr(ref, "improvement_key", "improved_by_more_than_threshold_fraction")
+    summarize = getattr(ref, "summarize", None)
     return {
-        "settings": spec.reference.to_dict(),
-        "closed_loop": asdict(spec.closed_loop) if spec.states == "closed_loop" else None,
-        "method": REFERENCE_METHOD,
+        "settings": spec.reference_settings(),
+        "closed_loop": spec.family.reference_context(),
+        "method": reference_method(ref),
         "n_environments": len(ok),
-        **improvement_figures(ok, k, DENSE_THRESHOLD, "improved_by_more_than_0.1mm_fraction"),
-        "ipopt": _ipopt_figures(ok, k),
+        **improvement_figures(ok, k, DENSE_THRESHOLD, key),
+        **(summarize(ok, k) if callable(summarize) else {}),
         "percentile_beat_search": beat_search_figures(ok, k),
         "dense_check": dense_figures(ok, k, spec, DENSE_THRESHOLD, DENSE_TARGET),
     }
@@ -160,17 +163,7 @@ def _gap_summary_of(spec: RunSpec, ok: list[dict[str, Any]], k: int, gaps: np.nd
                     n_failed: int) -> dict[str, Any]:
     summary = gap_summary(gaps)
     summary["n_failed"] = n_failed
-    # a consistency count: the controller scores waypoints inside obstacles as infeasible,
-    # so a finite reference there would mean the reference and the controller disagree
-    if spec.family is None:
-        summary["reference_in_obstacle"] = int(sum(r["reference_in_obstacle"][k] for r in ok))
-    if spec.states == "closed_loop":
-        steps = np.array([r["step"][k] for r in ok])
-        lengths = np.array([r["episode_length"][k] for r in ok])
-        summary["closed_loop"] = {
-            "mean_step": float(steps.mean()) if ok else 0.0,
-            "mean_episode_length": float(lengths.mean()) if ok else 0.0,
-        }
+    summary.update(spec.family.gap_extras(ok, k))
     return summary
 
 
@@ -204,7 +197,7 @@ def build_certificates(spec: RunSpec, records: Sequence[dict[str, Any]], epsilon
             config_hash=config_hash(config),
             config=config,
             rank=used,
-            states=spec.states,
+            states=spec.family.states,
             seed=spec.seed,
             package_version=__version__,
             failures=len(failed),
@@ -213,6 +206,6 @@ def build_certificates(spec: RunSpec, records: Sequence[dict[str, Any]], epsilon
             reference=reference_figures(records, k, spec),
             timing=dict(timing),
             gaps_digest=gaps_digest([r["gap"][k] if r.get("ok") else np.nan for r in records]),
-            **spec.certificate_family(),
+            **spec.family.certificate_fields(),
         )
     return out

@@ -1,72 +1,86 @@
-"""Problem families in a calibration run: the arena as one family, yours as another (Theorem 3).
+"""Problem families in a calibration run: the only thing calibration knows (Theorem 3).
 
 The contract (:mod:`nmpc_gap.mpc.family`): ``name``, ``sample(rng)`` returning a problem with
-``.cost(Z) -> (n,)`` and ``.space``, optional ``identity()``, ``configuration()`` and
-``reference(problem, rng)``. :func:`~nmpc_gap.calibration.calibrate` takes one as ``family=``;
-``family=None`` (or :class:`ArenaFamily`) is the built-in arena, computed exactly as before
-families existed (same records, same certificates).
+``.cost(Z) -> (n,)`` and ``.space``, optional ``identity()``, ``configuration()``, ``units``
+and ``reference`` (a method ``reference(problem, rng) -> value`` or an object with
+``optimum(problem, rng)``). A family may also take over any step of an environment, each with
+the default stated here (what every family without it gets):
 
-:class:`FamilySpec` is what a :class:`~nmpc_gap.calibration.spec.RunSpec` carries for a family
-other than the arena: the object itself (pickled to the workers, by reference for a module-level
-class, by value otherwise), its name, identity hash and stated configuration, fixed once in the
-parent process. :func:`load_family` resolves the CLI's ``--family module:attribute``.
+* ``pose(streams, n_samples) -> [Posed, ...]``: the problem each ``N_p`` is solved at
+  (default: one ``sample(streams.generator(SCENE_STREAM))``, shared by every ``N_p``);
+* ``solve(posed, n_samples, rng) -> (cost, x)``: the controller's answer (default: the core's
+  :func:`~nmpc_gap.percentile_minimize` of ``problem.cost`` over ``problem.space``, with the
+  problem's ``tie_break`` if it has one, as :meth:`~nmpc_gap.SamplingMPC.solve` does);
+* ``describe(posed, reference_x) -> dict``: extra per-``N_p`` record fields (default none);
+* ``default_reference()`` / ``reference_from_dict(settings)`` / ``reference_settings_type``:
+  the reference when the caller passes none, the one a certificate's settings describe, and
+  the settings class ``reference=`` may be (default: the family's own ``reference`` if any,
+  else :class:`~nmpc_gap.calibration.family_reference.SampledReference`);
+* ``certificate_config(n_samples)``, ``certificate_fields()``, ``states``, ``key()``,
+  ``reference_context()``, ``gap_extras(ok, k)``: what the certificate and the checkpoint
+  header record (defaults: :func:`~nmpc_gap.mpc.family.family_config`, the name and identity
+  hash, ``"start"``, nothing more).
+
+:class:`~nmpc_gap.calibration.arena_family.ArenaFamily`, the built-in arena, is a family like any
+other that takes over these steps (scenes, closed-loop states, the compiled controller, the
+CasADi reference). :class:`FamilySpec` is what a run carries: the family object (pickled to
+the workers, by reference for a module-level class, by value otherwise), its name, identity
+hash and stated configuration, fixed once in the parent process. :func:`load_family` resolves
+the CLI's ``--family module:attribute``.
 """
 
 from __future__ import annotations
 
 import importlib
+import math
 import pickle
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any
 
-from nmpc_gap.arena.scene import SceneDistribution
-from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC, WaypointProblem
-from nmpc_gap.calibration.reference import ReferenceSettings, reference_optimum
-from nmpc_gap.mpc.family import (
-    ARENA_FAMILY,
-    family_config,
-    family_name,
-    identity_hash,
-    stated_configuration,
+import numpy as np
+
+from nmpc_gap.calibration.family_reference import (
+    FamilyMethodReference,
+    FamilyReferenceSettings,
+    SampledReference,
+    checked_cost,
+    checked_problem,
 )
+from nmpc_gap.calibration.streams import SCENE_STREAM, EnvironmentStreams
+from nmpc_gap.certify.percentile import percentile_minimize
+from nmpc_gap.mpc.family import family_config, family_name, identity_hash, stated_configuration
 
-__all__ = ["ArenaFamily", "FamilySpec", "load_family"]
+__all__ = ["FamilySpec", "Posed", "load_family"]
 
 
-@dataclass(frozen=True)
-class ArenaFamily:
-    """The built-in arena as a family: scenes of ``scene_distribution``, the waypoint problem at
-    the start pose, the CasADi/IPOPT reference of :func:`~nmpc_gap.calibration.reference_optimum`.
+@dataclass(frozen=True, eq=False)
+class Posed:
+    """One problem an environment poses: ``problem`` (``.cost``/``.space``), the reference
+    stream suffix ``suffix`` (``()``: shared by every ``N_p``; ``(N_p,)``: this ``N_p``'s own)
+    and the family's ``context`` for its ``solve`` and ``describe``."""
 
-    ``calibrate(..., family=ArenaFamily(config, dist))`` is ``calibrate(..., config=config,
-    scene_distribution=dist)``: the arena's own path, its certificates unchanged.
-    """
+    problem: Any
+    suffix: tuple[int, ...] = ()
+    context: Any = None
 
-    config: MPCConfig = field(default_factory=MPCConfig)
-    scene_distribution: SceneDistribution = field(default_factory=SceneDistribution)
-    reference_settings: ReferenceSettings | None = None
 
-    name: ClassVar[str] = ARENA_FAMILY
-
-    def sample(self, rng: Any) -> WaypointProblem:
-        """The waypoint problem (eq. NMPC-B) at the start pose of a drawn scene."""
-        scene = self.scene_distribution.sample(rng)
-        return WaypointProblem(scene, scene.agent, scene.other_positions, self.config)
-
-    def reference(self, problem: WaypointProblem, rng: Any) -> float:
-        """The arena's reference optimum (samples, rim, IPOPT, local search)."""
-        return reference_optimum(problem, settings=self.reference_settings, rng=rng).value
-
-    def configuration(self) -> dict[str, Any]:
-        """The controller's certified settings (``PercentileMPC.configuration()``)."""
-        return PercentileMPC(config=self.config,
-                             scene_distribution=self.scene_distribution).configuration()
+def _reference_of(family: Any, settings: FamilyReferenceSettings | None = None) -> Any:
+    """The family's own reference (an object with ``optimum``, or its ``reference`` method),
+    else :class:`SampledReference`."""
+    own = getattr(family, "reference", None)
+    if own is not None and callable(getattr(own, "optimum", None)):
+        return own
+    if callable(own):
+        return FamilyMethodReference(settings or FamilyReferenceSettings(), family=family)
+    return SampledReference(settings or FamilyReferenceSettings())
 
 
 @dataclass(frozen=True)
 class FamilySpec:
-    """A family other than the arena, as a run carries it (compared by name, identity and
-    configuration; the object travels to the workers)."""
+    """A family as a run carries it (compared by name, identity and configuration; the object
+    travels to the workers). Its methods are the family's steps, with the defaults of the
+    module docstring where the family has none."""
 
     name: str
     identity_hash: str
@@ -76,34 +90,114 @@ class FamilySpec:
     @classmethod
     def of(cls, family: Any) -> FamilySpec:
         """Check ``family`` against the contract (``name``, ``sample``) and fix what it states."""
+        if isinstance(family, FamilySpec):
+            return family
         name = family_name(family)
-        if name == ARENA_FAMILY:
-            raise ValueError(f"family name {ARENA_FAMILY!r} is reserved for the built-in arena; "
-                             "pass family=ArenaFamily(...) or another name")
         if not callable(getattr(family, "sample", None)):
             raise TypeError(f"family {name!r} must have a method sample(rng) returning a problem "
                             "with .cost(Z) and .space")
         ref = getattr(family, "reference", None)
-        if ref is not None and not callable(ref):
+        if ref is not None and not callable(ref) and not callable(getattr(ref, "optimum", None)):
             raise TypeError(f"family {name!r}: reference must be a method reference(problem, "
-                            f"rng), got {type(ref).__name__}")
+                            f"rng) or an object with optimum(problem, rng), got "
+                            f"{type(ref).__name__}")
         return cls(name=name, identity_hash=identity_hash(family),
                    configuration=stated_configuration(family), obj=family)
 
+    def _hook(self, name: str) -> Any:
+        fn = getattr(self.obj, name, None)
+        return fn if callable(fn) else None
+
+    # -------------------------------------------------------------- one environment
+    def pose(self, streams: EnvironmentStreams, n_samples: Sequence[int]) -> list[Posed]:
+        """The problem of each ``N_p`` (one per entry of ``n_samples``)."""
+        fn = self._hook("pose")
+        if fn is not None:
+            posed = list(fn(streams, tuple(n_samples)))
+            if len(posed) != len(n_samples):
+                raise ValueError(f"family {self.name!r}: pose returned {len(posed)} problems "
+                                 f"for {len(n_samples)} values of N_p")
+            return posed
+        problem = checked_problem(self.obj.sample(streams.generator(SCENE_STREAM)))
+        return [Posed(problem)] * len(n_samples)
+
+    def solve(self, posed: Posed, n_samples: int, rng: np.random.Generator
+              ) -> tuple[float, np.ndarray | None]:
+        """``(cost, decision)`` of the controller with ``N_p = n_samples`` on ``posed``."""
+        fn = self._hook("solve")
+        if fn is not None:
+            cost, x = fn(posed, n_samples, rng)
+            return float(cost), x
+        problem = posed.problem
+        res = percentile_minimize(lambda Z: checked_cost(problem, Z), problem.space, n_samples,
+                                  rng=rng, tie_break=getattr(problem, "tie_break", None))
+        return float(res.cost), res.x
+
+    def describe(self, posed: Posed, reference_x: Any) -> dict[str, Any]:
+        """The family's extra per-``N_p`` record fields."""
+        fn = self._hook("describe")
+        return {} if fn is None else dict(fn(posed, reference_x))
+
+    # -------------------------------------------------------------- the reference
+    def default_reference(self) -> Any:
+        """The reference when the caller passes none."""
+        fn = self._hook("default_reference")
+        return fn() if fn is not None else _reference_of(self.obj)
+
     @property
-    def has_reference(self) -> bool:
-        """Whether the family provides its own ``reference(problem, rng)``."""
-        return callable(getattr(self.obj, "reference", None))
+    def reference_settings_type(self) -> type:
+        """The settings class ``reference=`` may be for this family."""
+        return getattr(self.obj, "reference_settings_type", FamilyReferenceSettings)
+
+    def reference_from_settings(self, settings: Any) -> Any:
+        """The reference ``settings`` (an instance of :attr:`reference_settings_type`) give."""
+        kind = self.reference_settings_type
+        if not isinstance(settings, kind):
+            raise TypeError(f"reference for family {self.name!r} must be {kind.__name__} or an "
+                            f"object with optimum(problem, rng), got {type(settings).__name__}")
+        fn = self._hook("reference_from_settings")
+        return fn(settings) if fn is not None else _reference_of(self.obj, settings)
+
+    def reference_from_dict(self, data: dict[str, Any]) -> Any:
+        """The reference a certificate's ``reference["settings"]`` describe."""
+        return self.reference_from_settings(self.reference_settings_type.from_dict(data))
+
+    # -------------------------------------------------------------- what is recorded
+    @property
+    def states(self) -> str:
+        """Where problems are posed, as the certificate records it (default ``"start"``)."""
+        return str(getattr(self.obj, "states", "start"))
 
     def certificate_config(self, n_samples: int) -> dict[str, Any]:
         """The ``config`` of the certificate for ``N_p = n_samples``."""
+        fn = self._hook("certificate_config")
+        if fn is not None:
+            return fn(n_samples)
         return family_config(self.obj, n_samples, self.configuration)
+
+    def certificate_fields(self) -> dict[str, Any]:
+        """The certificate's family fields."""
+        fn = self._hook("certificate_fields")
+        if fn is not None:
+            return dict(fn())
+        return {"family": self.name, "family_identity": self.identity_hash}
+
+    def reference_context(self) -> Any:
+        """What the certificate's ``reference["closed_loop"]`` records (default None)."""
+        fn = self._hook("reference_context")
+        return None if fn is None else fn()
+
+    def gap_extras(self, ok: Sequence[dict[str, Any]], k: int) -> dict[str, Any]:
+        """The family's extra ``gap_summary`` figures of the ``k``-th ``N_p``."""
+        fn = self._hook("gap_extras")
+        return {} if fn is None else dict(fn(ok, k))
 
     def key(self) -> dict[str, Any]:
         """What a checkpoint header records of the family."""
+        fn = self._hook("key")
+        extra = {} if fn is None else dict(fn())
         return {"name": self.name, "identity_hash": self.identity_hash,
-                "configuration": self.configuration,
-                "reference": "family" if self.has_reference else "default"}
+                "configuration": self.configuration, **extra}
 
     def __hash__(self) -> int:
         return hash((self.name, self.identity_hash))
@@ -129,6 +223,20 @@ def _restore(name: str, identity: str, configuration: dict[str, Any], payload: b
              ) -> FamilySpec:
     return FamilySpec(name=name, identity_hash=identity, configuration=configuration,
                       obj=pickle.loads(payload))
+
+
+def consistent_cost(problem: Any, x: Any, cost: float, n_samples: int) -> None:
+    """Refuse a controller answer whose cost is not the problem's own cost at its decision
+    (``|J(x) - cost| <= 1e-9 max(1, |cost|)``): the gap must be measured with one function."""
+    if not math.isfinite(cost):
+        raise ValueError(f"non-finite percentile cost {cost!r} for N_p={n_samples}")
+    if x is None:
+        return
+    j = float(np.asarray(problem.cost(np.asarray(x, dtype=float).reshape(1, -1)),
+                         dtype=float).reshape(-1)[0])
+    if not abs(j - cost) <= 1e-9 * max(1.0, abs(cost)):
+        raise ValueError(f"controller cost {cost!r} for N_p={n_samples} differs from the "
+                         f"problem's J at its decision ({j!r})")
 
 
 def load_family(text: str) -> Any:

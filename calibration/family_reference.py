@@ -14,9 +14,10 @@ For a problem with ``.cost(Z) -> (n,)`` and ``.space`` (:mod:`nmpc_gap.mpc.famil
 3. reports ``value`` = the lowest cost of every point evaluated (samples and every polish
    iterate), so a gap ``J(s*) - min(value, J(s*))`` is never negative.
 
-A family with its own ``reference(problem, rng)`` replaces steps 1-3 by its value.
-:func:`family_dense_check` is the quality check: the best of ``n_points`` fresh uniform samples
-against the reference.
+:class:`SampledReference` is this search as a :class:`~nmpc_gap.calibration.references.Reference`
+(its quality check: the best of ``n_points`` fresh uniform samples against the reference), and
+:class:`FamilyMethodReference` a family's own ``reference(problem, rng)`` as one.
+:func:`default_reference` is the package's default reference of any family problem.
 
 Every cost is checked (:func:`checked_cost`): a wrong shape or a non-finite value raises, and
 the environment is then recorded as failed.
@@ -25,17 +26,20 @@ the environment is then recorded as failed.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from scipy.optimize import minimize
 from threadpoolctl import threadpool_limits
 
-from nmpc_gap.certify._validation import check_positive_float, check_positive_int
+from nmpc_gap.calibration.references import ReferenceResult, uniform_dense_check
+from nmpc_gap.certify._validation import as_generator, check_positive_float, check_positive_int
 
-__all__ = ["FamilyReferenceSettings", "FamilyReference", "checked_problem", "checked_cost",
-           "family_reference", "family_dense_check", "DEFAULT_METHOD"]
+__all__ = ["FamilyReferenceSettings", "FamilyReference", "SampledReference",
+           "FamilyMethodReference", "checked_problem", "checked_cost", "family_reference",
+           "default_reference", "DEFAULT_METHOD"]
 
 DEFAULT_METHOD = (
     "best of n_samples uniform samples; scipy.optimize.minimize from the top_k distinct samples "
@@ -226,15 +230,8 @@ def _zoom(best: _Best, C: np.ndarray, space: Any, low: np.ndarray | None,
 
 
 def family_reference(problem: Any, settings: FamilyReferenceSettings,
-                     rng: np.random.Generator, family: Any = None) -> FamilyReference:
-    """The reference optimum of ``problem`` (module docstring); ``family.reference`` if the
-    family has one."""
-    fn = getattr(family, "reference", None)
-    if callable(fn):
-        value = float(fn(problem, rng))
-        if not math.isfinite(value):
-            raise ValueError(f"family.reference returned a non-finite value {value!r}")
-        return FamilyReference(value=value, x=None, source="family", best_sample_value=value)
+                     rng: np.random.Generator) -> FamilyReference:
+    """The reference optimum of ``problem`` (module docstring)."""
     s = settings
     space = problem.space
     best = _Best(problem)
@@ -267,13 +264,76 @@ def family_reference(problem: Any, settings: FamilyReferenceSettings,
                            n_evaluations=best.n)
 
 
-def family_dense_check(problem: Any, reference: float, *, n_points: int,
-                       rng: np.random.Generator, chunk: int = 20_000) -> tuple[float, float]:
-    """``(best cost of n_points uniform samples, max(0, reference - best))``."""
-    best, done = math.inf, 0
-    while done < n_points:
-        m = min(chunk, n_points - done)
-        Z = np.asarray(problem.space.sample(m, rng), dtype=float)
-        best = min(best, float(checked_cost(problem, Z).min()))
-        done += m
-    return best, max(0.0, float(reference) - best)
+@dataclass(frozen=True)
+class SampledReference:
+    """:func:`family_reference` as a :class:`~nmpc_gap.calibration.references.Reference`: the
+    default of a family problem with ``.cost``/``.space`` only."""
+
+    settings: FamilyReferenceSettings = field(default_factory=FamilyReferenceSettings)
+
+    method: ClassVar[str] = DEFAULT_METHOD
+    label: ClassVar[str] = "scipy polish"
+    improvement_key: ClassVar[str] = "improved_by_more_than_threshold_fraction"
+
+    def optimum(self, problem: Any, rng: np.random.Generator) -> ReferenceResult:
+        r = family_reference(checked_problem(problem), self.settings, rng)
+        return ReferenceResult(value=r.value, x=r.x, source=r.source, figures=_figures(r))
+
+    def dense_check(self, problem: Any, value: float, *, n_points: int,
+                    rng: np.random.Generator) -> float:
+        """The best cost of ``n_points`` uniform samples of the space."""
+        return uniform_dense_check(problem, value, n_points=n_points, rng=rng)
+
+    def to_dict(self) -> dict[str, Any]:
+        return self.settings.to_dict()
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SampledReference:
+        return cls(FamilyReferenceSettings.from_dict(data))
+
+    def summarize(self, ok: Sequence[dict[str, Any]], k: int) -> dict[str, Any]:
+        """The polish runs of the ``k``-th ``N_p`` over the records ``ok``."""
+        success = [v for r in ok for v in r["polish_success"][k]]
+        iters = [i for r in ok for i in r["polish_iterations"][k]]
+        return {"polish": {
+            "runs": len(success),
+            "converged": int(sum(success)),
+            "iterations_mean": float(np.mean(iters)) if iters else 0.0,
+            "iterations_max": int(max(iters)) if iters else 0,
+        }}
+
+
+@dataclass(frozen=True)
+class FamilyMethodReference(SampledReference):
+    """A family's own ``reference(problem, rng) -> value`` as a reference (its value only: no
+    decision, no polish; the dense check is the uniform one). ``settings`` are recorded as
+    given, unused."""
+
+    family: Any = field(default=None, compare=False, hash=False, repr=False)
+
+    method: ClassVar[str] = "family.reference(problem, rng)"
+    label: ClassVar[str] = "family.reference"
+
+    def optimum(self, problem: Any, rng: np.random.Generator) -> ReferenceResult:
+        value = self.family.reference(problem, rng)
+        if isinstance(value, ReferenceResult):
+            return value
+        value = float(value)
+        if not math.isfinite(value):
+            raise ValueError(f"family.reference returned a non-finite value {value!r}")
+        return ReferenceResult(value=value, x=None, source="family", figures=_figures(
+            FamilyReference(value=value, x=None, source="family", best_sample_value=value)))
+
+
+def _figures(r: FamilyReference) -> dict[str, Any]:
+    return {"best_sample": r.best_sample_value, "polish_success": r.polish_success,
+            "polish_iterations": r.polish_iterations, "polish_values": r.polish_values,
+            "n_evaluations": r.n_evaluations}
+
+
+def default_reference(problem: Any, rng: int | np.random.Generator | None = None,
+                      settings: FamilyReferenceSettings | None = None) -> ReferenceResult:
+    """The package's default reference optimum of a family problem (``.cost`` and ``.space``):
+    :class:`SampledReference` with ``settings``; ``.value`` and ``.x`` of the result."""
+    return SampledReference(settings or FamilyReferenceSettings()).optimum(problem,
+                                                                           as_generator(rng))

@@ -66,7 +66,6 @@ __all__ = [
     "Refinement",
     "RefinementNLP",
     "get_refiner",
-    "clear_cache",
     "OBSTACLE_SLOTS",
     "SCREEN_TOLERANCE",
     "screen",
@@ -511,8 +510,3 @@ def get_refiner(problem: WaypointProblem, ipopt: IpoptSettings | None = None,
     if nlp is None:
         nlp = _CACHE[key] = RefinementNLP(key)
     return nlp
-
-
-def clear_cache() -> None:
-    """Forget the cached solvers (they are rebuilt on next use)."""
-    _CACHE.clear()

@@ -21,8 +21,8 @@ from typing import TYPE_CHECKING, Any, TypedDict
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from nmpc_gap.arena.scene import SceneDistribution
     from nmpc_gap.arena.waypoint import MPCConfig
-    from nmpc_gap.calibration.reference import ReferenceSettings
-    from nmpc_gap.calibration.spec import ClosedLoopSettings, DenseCheckSettings
+    from nmpc_gap.calibration.arena_family import ClosedLoopSettings
+    from nmpc_gap.calibration.spec import DenseCheckSettings
     from nmpc_gap.mpc.certificate import KeySource
 
 __all__ = ["ExecutionOptions", "SpecOptions", "CalibrationOptions", "ValidationOptions",
@@ -65,32 +65,36 @@ class SpecOptions(TypedDict, total=False):
     seed: int
     """Root seed (default 0); environment ``i`` uses ``SeedSequence(seed).spawn(R)[i]``."""
 
-    states: str
-    """``"start"`` (default, the paper): problems at start poses; ``"closed_loop"``: at a
-    uniformly drawn step of a closed-loop episode."""
+    states: str | None
+    """The arena's: ``"start"`` (default, the paper): problems at start poses;
+    ``"closed_loop"``: at a uniformly drawn step of a closed-loop episode."""
 
     config: MPCConfig | None
-    """Controller settings other than ``N_p`` (default: the paper's)."""
+    """The arena's controller settings other than ``N_p`` (default: the paper's)."""
 
     scene_distribution: SceneDistribution | None
-    """Environment distribution (default: the paper's)."""
+    """The arena's environment distribution (default: the paper's)."""
 
-    reference: ReferenceSettings | None
-    """How the reference optimum is searched (default: ``ReferenceSettings()``)."""
+    reference: Any
+    """The reference optimum: None (the family's default; the arena's CasADi reference), the
+    family's reference settings (:class:`~nmpc_gap.calibration.reference.ReferenceSettings`
+    for the arena, :class:`~nmpc_gap.calibration.family_reference.FamilyReferenceSettings`
+    otherwise) or any object with ``optimum(problem, rng) -> ReferenceResult``
+    (:mod:`~nmpc_gap.calibration.references`)."""
 
     dense_check: float | DenseCheckSettings
     """Share of environments whose reference is checked by a 200 000-point dense search
     (default 0.1), or the full :class:`~nmpc_gap.calibration.spec.DenseCheckSettings`."""
 
     closed_loop: ClosedLoopSettings | None
-    """Episode settings for ``states="closed_loop"`` (default ``ClosedLoopSettings()``)."""
+    """The arena's episode settings for ``states="closed_loop"`` (default
+    ``ClosedLoopSettings()``)."""
 
     family: Any
     """The problem family (:mod:`~nmpc_gap.calibration.family`): an object with ``name`` and
-    ``sample(rng)`` (optional ``identity()``, ``configuration()``, ``reference(problem, rng)``);
-    default None, the built-in arena (also :class:`~nmpc_gap.calibration.family.ArenaFamily`).
-    With a family, ``reference`` is a
-    :class:`~nmpc_gap.calibration.family_reference.FamilyReferenceSettings`."""
+    ``sample(rng)`` (optional ``identity()``, ``configuration()``, ``reference``, ...);
+    default None, the built-in arena, ``ArenaFamily(config, scene_distribution, states=...,
+    closed_loop=...)`` of the four arena keywords above (refused with another family)."""
 
 
 class CalibrationOptions(SpecOptions, ExecutionOptions, total=False):
@@ -125,9 +129,15 @@ class ValidationOptions(ExecutionOptions, total=False):
     """The certificate's problem family (needed, and checked, for a family other than the
     arena)."""
 
+    reference: Any
+    """The reference to measure the validation gaps against (default: the calibration's, from
+    the certificate's settings): an object with ``optimum(problem, rng)`` or the family's
+    reference settings. Validating with the calibration's own reference checks the sampling,
+    not the reference; a stronger, independent one also checks the reference."""
+
 
 VALIDATION_DEFAULTS: dict[str, Any] = {"seed": None, "interval_level": 0.95, "dense_check": 0.0,
-                                       "verify_key": None, "family": None}
+                                       "verify_key": None, "family": None, "reference": None}
 """The defaults of :class:`ValidationOptions` beyond the execution options."""
 
 def split_options(options: dict[str, Any], caller: str, *, spec: bool = True

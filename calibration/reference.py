@@ -63,8 +63,8 @@ from nmpc_gap.calibration.nlp import IpoptSettings, Refinement, get_refiner, scr
 from nmpc_gap.certify._validation import as_generator, check_positive_float, check_positive_int
 
 __all__ = [
+    "ArenaSearchResult",
     "ReferenceSettings",
-    "ReferenceResult",
     "DenseCheck",
     "reference_optimum",
     "dense_check",
@@ -152,7 +152,7 @@ class ReferenceSettings:
 
 
 @dataclass(frozen=True, eq=False)
-class ReferenceResult:
+class ArenaSearchResult:
     """Outcome of :func:`reference_optimum` for one problem.
 
     Attributes
@@ -485,7 +485,7 @@ def reference_optimum(
     settings: ReferenceSettings | None = None,
     rng: int | np.random.Generator | None = None,
     candidates: Any = None,
-) -> ReferenceResult:
+) -> ArenaSearchResult:
     """The reference optimum ``J*`` of one MPC problem (eq. NMPC-B), see the module docstring.
 
     Parameters
@@ -501,7 +501,7 @@ def reference_optimum(
 
     Returns
     -------
-    ReferenceResult
+    ArenaSearchResult
     """
     if not isinstance(problem, WaypointProblem):
         raise TypeError(f"problem must be a WaypointProblem, got {type(problem).__name__}")
@@ -537,7 +537,7 @@ def reference_optimum(
                     "candidates"
     if not math.isfinite(best_val):
         raise ValueError("reference_optimum: no finite cost was found (NaN or inf costs)")
-    return ReferenceResult(
+    return ArenaSearchResult(
         value=best_val,
         x=np.array(best_x, dtype=float),
         source=best_src,
@@ -580,3 +580,4 @@ def dense_check(
             best = min(best, float(_checked(problem, X[mask]).min()))
         done += m
     return DenseCheck(n_points=n, best_value=best, beaten_by=max(0.0, ref - best))
+

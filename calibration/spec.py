@@ -1,38 +1,36 @@
-"""The run spec of a calibration or validation run and its seeding (paper Theorem 3, Sec. IV-C).
+"""The run spec of a calibration or validation run (paper Theorem 3, Sec. IV-C).
 
-A :class:`RunSpec` is everything a worker needs to compute environment ``i``: the controller's
-settings, the scene distribution, the ``N_p`` values, the states mode and the reference and
-dense-check settings. It is frozen, picklable and hashable, and :meth:`RunSpec.key` is what a
-checkpoint header records.
-
-Randomness: environment ``i`` of a run with root seed ``seed`` uses
-``np.random.SeedSequence(seed, spawn_key=(i,))`` — the same as
-``np.random.SeedSequence(seed).spawn(R)[i]`` — and separate child streams
-(``spawn_key=(i, stream, ...)``) for the scene (:data:`SCENE_STREAM`), the reference search
-(:data:`REFERENCE_STREAM`), the closed-loop episode (:data:`EPISODE_STREAM`), the percentile
-solve of each ``N_p`` (``(PERCENTILE_STREAM, N_p)``), the dense check (:data:`DENSE_STREAM`) and
-the closed-loop step draw (:data:`STEP_STREAM`). Results therefore depend on ``(seed, i)`` only,
-never on workers, batches or executors, and the ``N_p = 300`` gaps of a run with
-``n_samples=[200, 300, 500]`` equal those of a run with ``n_samples=300``. Validation runs
-(``kind="validation"``) use ``spawn_key=(2**31, j, ...)``, disjoint from every calibration
-environment.
+A :class:`RunSpec` is everything a worker needs to compute environment ``i``: the problem
+family (:class:`~nmpc_gap.calibration.family.FamilySpec`; the arena is one), the ``N_p``
+values, the reference (:mod:`~nmpc_gap.calibration.references`) and the dense-check settings.
+It is frozen and picklable, and :meth:`RunSpec.key` is what a checkpoint header records.
+Seeding is :mod:`~nmpc_gap.calibration.streams`: results depend on ``(seed, i)`` only, and
+the ``N_p = 300`` gaps of a run with ``n_samples=[200, 300, 500]`` equal those of a run with
+``n_samples=300``.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 
 from nmpc_gap._version import __version__
-from nmpc_gap.arena.scene import SceneDistribution
-from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC
-from nmpc_gap.calibration.family import ArenaFamily, FamilySpec
-from nmpc_gap.calibration.family_reference import FamilyReferenceSettings
-from nmpc_gap.calibration.reference import ReferenceSettings
+from nmpc_gap.calibration.arena_family import STATES, ArenaFamily, ClosedLoopSettings
+from nmpc_gap.calibration.family import FamilySpec
+from nmpc_gap.calibration.streams import (
+    DENSE_STREAM,
+    EPISODE_STREAM,
+    PERCENTILE_STREAM,
+    REFERENCE_STREAM,
+    SCENE_STREAM,
+    STEP_STREAM,
+    VALIDATION_KEY,
+    EnvironmentStreams,
+)
 from nmpc_gap.certify._validation import check_positive_int
 
 __all__ = [
@@ -47,54 +45,9 @@ __all__ = [
     "ClosedLoopSettings",
     "DenseCheckSettings",
     "RunSpec",
+    "as_reference",
     "make_spec",
 ]
-
-STATES = ("start", "closed_loop")
-"""Where problems are posed: at the start pose (the paper) or at a drawn closed-loop step."""
-
-VALIDATION_KEY = 2**31
-"""First spawn-key word of validation environments (calibration uses indices < 2**31)."""
-
-SCENE_STREAM = 0
-"""Child stream of an environment's SeedSequence: the scene draw."""
-REFERENCE_STREAM = 1
-"""Child stream: the reference search."""
-EPISODE_STREAM = 2
-"""Child stream: the closed-loop episode (environment reset seed; ``(2, N_p)``: its driver)."""
-PERCENTILE_STREAM = 3
-"""Child stream: the percentile solve (``(3, N_p)``)."""
-DENSE_STREAM = 4
-"""Child stream: the dense check."""
-STEP_STREAM = 5
-"""Child stream: the draw of the closed-loop step at which the problem is posed."""
-
-
-@dataclass(frozen=True)
-class ClosedLoopSettings:
-    """How ``states="closed_loop"`` picks the state of each environment's problem.
-
-    The controller (``PercentileMPC`` with the run's settings and ``N_p``, its own generator)
-    drives ``nmpc_gap/UnicycleGrid-v0`` from the environment's scene
-    (``env.reset(seed=..., options={"scene": scene})``) until the episode ends (goal, collision)
-    or ``max_steps`` steps; the problem is posed at a uniformly drawn step ``t`` of that episode,
-    ``t ~ U{0, ..., L-1}`` over the ``L`` states at which the controller acted, with the robot
-    pose and the others' positions (and velocities) it observed there. With several ``N_p``
-    each controller drives its own episode (same scene, same environment seed), so each ``N_p``
-    gets its own state and reference.
-    """
-
-    max_steps: int = 1500
-    """Episode length limit T (the environment's own ``max_episode_steps``)."""
-
-    others_motion: str = "random_walk"
-    """Motion of the uncontrolled robots in the environment (``"random_walk"`` or ``"static"``)."""
-
-    def __post_init__(self) -> None:
-        check_positive_int("max_steps", self.max_steps)
-        if self.others_motion not in ("random_walk", "static"):
-            raise ValueError(f"others_motion must be 'random_walk' or 'static', got "
-                             f"{self.others_motion!r}")
 
 
 @dataclass(frozen=True)
@@ -136,95 +89,81 @@ class DenseCheckSettings:
 
 @dataclass(frozen=True)
 class RunSpec:
-    """Everything a worker needs to compute environment ``i`` (picklable, hashable)."""
+    """Everything a worker needs to compute environment ``i`` (picklable)."""
 
     n_environments: int
     n_samples: tuple[int, ...]
     seed: int
-    states: str
-    mpc: MPCConfig
-    scene_distribution: SceneDistribution
-    reference: ReferenceSettings | FamilyReferenceSettings
+    family: FamilySpec
+    reference: Any
+    """The reference: an object with ``optimum(problem, rng)`` (and ``to_dict()``)."""
     dense: DenseCheckSettings
-    closed_loop: ClosedLoopSettings
     kind: str = "calibration"
-    family: FamilySpec | None = None
-    """A family other than the arena (:mod:`~nmpc_gap.calibration.family`); None: the arena."""
 
     def __post_init__(self) -> None:
         if self.kind not in ("calibration", "validation"):
             raise ValueError(f"kind must be 'calibration' or 'validation', got {self.kind!r}")
-        if self.states not in STATES:
-            raise ValueError(f"states must be one of {STATES}, got {self.states!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         check_positive_int("n_environments", self.n_environments)
         if self.n_environments >= VALIDATION_KEY:
             raise ValueError(f"n_environments must be < 2**31, got {self.n_environments}")
+        if not isinstance(self.family, FamilySpec):
+            raise TypeError(f"family must be a FamilySpec, got {type(self.family).__name__}")
+        if not callable(getattr(self.reference, "optimum", None)):
+            raise TypeError(f"reference must have a method optimum(problem, rng), got "
+                            f"{type(self.reference).__name__}")
 
     @property
     def root_key(self) -> tuple[int, ...]:
         """Spawn-key prefix of the run: ``()`` for calibration, ``(2**31,)`` for validation."""
         return (VALIDATION_KEY,) if self.kind == "validation" else ()
 
+    @property
+    def states(self) -> str:
+        """Where the family poses its problems (the certificate's ``states``)."""
+        return self.family.states
+
+    def streams(self, index: int) -> EnvironmentStreams:
+        """The seed streams of environment ``index``."""
+        return EnvironmentStreams(self.seed, self.root_key, int(index))
+
     def seed_sequence(self, index: int, *stream: int) -> np.random.SeedSequence:
         """``SeedSequence(seed, spawn_key=(root..., index, *stream))``."""
-        return np.random.SeedSequence(self.seed, spawn_key=(*self.root_key, index, *stream))
+        return self.streams(index).seed_sequence(*stream)
 
     def generator(self, index: int, *stream: int) -> np.random.Generator:
         """A generator on :meth:`seed_sequence` ``(index, *stream)``."""
-        return np.random.default_rng(self.seed_sequence(index, *stream))
-
-    def mpc_config(self, n_samples: int) -> MPCConfig:
-        """The controller's settings with ``N_p = n_samples``."""
-        return replace(self.mpc, n_samples=int(n_samples))
-
-    def controller(self, n_samples: int, **kwargs: Any) -> PercentileMPC:
-        """The controller with ``N_p = n_samples`` on the run's scene distribution."""
-        return PercentileMPC(config=self.mpc_config(n_samples),
-                             scene_distribution=self.scene_distribution, **kwargs)
+        return self.streams(index).generator(*stream)
 
     def controller_configuration(self, n_samples: int) -> dict[str, Any]:
-        """What the certificate for ``N_p`` records (``PercentileMPC.configuration()``, or the
-        family's :func:`~nmpc_gap.mpc.family.family_config`)."""
-        if self.family is not None:
-            return self.family.certificate_config(n_samples)
-        return self.controller(n_samples).configuration()
+        """What the certificate for ``N_p`` records as its ``config``."""
+        return self.family.certificate_config(n_samples)
 
-    def certificate_family(self) -> dict[str, Any]:
-        """The certificate's family fields: none for the arena (their defaults)."""
-        if self.family is None:
-            return {}
-        return {"family": self.family.name, "family_identity": self.family.identity_hash}
+    def reference_settings(self) -> dict[str, Any]:
+        """The reference's settings, as the certificate records them."""
+        fn = getattr(self.reference, "to_dict", None)
+        return dict(fn()) if callable(fn) else {}
 
     def key(self) -> dict[str, Any]:
         """The run's configuration, as the checkpoint header records it."""
-        if self.family is not None:
-            return {
-                "kind": self.kind,
-                "n_environments": self.n_environments,
-                "n_samples": list(self.n_samples),
-                "seed": self.seed,
-                "family": self.family.key(),
-                "reference": self.reference.to_dict(),
-                "dense_check": asdict(self.dense),
-                "package_version": __version__,
-            }
-        mpc = self.mpc.to_dict()
-        mpc.pop("n_samples")
         return {
             "kind": self.kind,
             "n_environments": self.n_environments,
             "n_samples": list(self.n_samples),
             "seed": self.seed,
-            "states": self.states,
-            "mpc": mpc,
-            "scene_distribution": self.scene_distribution.to_dict(),
-            "reference": self.reference.to_dict(),
+            "family": self.family.key(),
+            "reference": self.reference_settings(),
+            "reference_method": reference_method(self.reference),
             "dense_check": asdict(self.dense),
-            "closed_loop": asdict(self.closed_loop) if self.states == "closed_loop" else None,
             "package_version": __version__,
         }
+
+
+def reference_method(reference: Any) -> str:
+    """How ``reference`` searches (its ``method`` string, else its type's name)."""
+    method = getattr(reference, "method", None)
+    return method if isinstance(method, str) else type(reference).__name__
 
 
 def _n_samples_tuple(n_samples: int | Sequence[int]) -> tuple[int, ...]:
@@ -244,66 +183,52 @@ def _n_samples_tuple(n_samples: int | Sequence[int]) -> tuple[int, ...]:
     return out
 
 
+def as_reference(reference: Any, family: FamilySpec) -> Any:
+    """The run's reference: the family's default for None, the reference that settings of the
+    family's :attr:`~FamilySpec.reference_settings_type` give, or an object with
+    ``optimum(problem, rng)`` as it is."""
+    if reference is None:
+        return family.default_reference()
+    if callable(getattr(reference, "optimum", None)):
+        return reference
+    return family.reference_from_settings(reference)
+
+
 def make_spec(
     n_environments: int,
     n_samples: int | Sequence[int],
     *,
     seed: int = 0,
-    states: str = "start",
-    config: MPCConfig | None = None,
-    scene_distribution: SceneDistribution | None = None,
-    reference: ReferenceSettings | None = None,
+    states: str | None = None,
+    config: Any = None,
+    scene_distribution: Any = None,
+    reference: Any = None,
     dense_check: float | DenseCheckSettings = 0.1,
     closed_loop: ClosedLoopSettings | None = None,
     kind: str = "calibration",
     family: Any = None,
 ) -> RunSpec:
     """Validate the user-facing arguments (:class:`~nmpc_gap.calibration.options.SpecOptions`)
-    into a :class:`RunSpec`."""
-    if isinstance(family, ArenaFamily):
-        if config is not None or scene_distribution is not None:
-            raise ValueError("give the arena's config and scene_distribution in the "
-                             "ArenaFamily or as keywords, not both")
-        config, scene_distribution = family.config, family.scene_distribution
-        reference = reference or family.reference_settings
-        family = None
-    if family is not None:
-        _refuse_arena_options(family, config=config, scene_distribution=scene_distribution,
-                              closed_loop=closed_loop, states=states, reference=reference)
-    else:
-        if config is not None and not isinstance(config, MPCConfig):
-            raise TypeError(f"config must be an MPCConfig, got {type(config).__name__}")
-        if scene_distribution is not None and not isinstance(scene_distribution,
-                                                             SceneDistribution):
-            raise TypeError(f"scene_distribution must be a SceneDistribution, got "
-                            f"{type(scene_distribution).__name__}")
-    default_reference = ReferenceSettings if family is None else FamilyReferenceSettings
+    into a :class:`RunSpec`. ``family=None`` is the arena, ``ArenaFamily(config,
+    scene_distribution, states=states, closed_loop=closed_loop)``: those four keywords are the
+    arena's, refused with any other family."""
+    arena = {k: v for k, v in (("config", config), ("scene_distribution", scene_distribution),
+                               ("states", states), ("closed_loop", closed_loop))
+             if v is not None}
+    if family is None:  # the compatibility default: the arena's keywords make its family
+        family = ArenaFamily(**arena)
+    elif arena:
+        name = getattr(family, "name", family)
+        raise ValueError(f"{', '.join(arena)} {'is' if len(arena) == 1 else 'are'} the arena's "
+                         f"keyword{'s' if len(arena) > 1 else ''}, not family {name!r}'s: give "
+                         "them to ArenaFamily(...) or to your family")
+    fam = FamilySpec.of(family)
     return RunSpec(
         n_environments=check_positive_int("n_environments", n_environments),
         n_samples=_n_samples_tuple(n_samples),
         seed=seed,
-        states=states,
-        mpc=config if config is not None else MPCConfig(),
-        scene_distribution=scene_distribution or SceneDistribution(),
-        reference=reference or default_reference(),
+        family=fam,
+        reference=as_reference(reference, fam),
         dense=DenseCheckSettings.coerce(dense_check),
-        closed_loop=closed_loop or ClosedLoopSettings(),
         kind=kind,
-        family=None if family is None else FamilySpec.of(family),
     )
-
-
-def _refuse_arena_options(family: Any, *, config: Any, scene_distribution: Any,
-                          closed_loop: Any, states: str, reference: Any) -> None:
-    """Refuse the arena-only options for a family other than the arena."""
-    for name, value in (("config", config), ("scene_distribution", scene_distribution),
-                        ("closed_loop", closed_loop)):
-        if value is not None:
-            raise ValueError(f"{name} applies to the arena only, not to family "
-                             f"{getattr(family, 'name', family)!r}")
-    if states != "start":
-        raise ValueError(f"states={states!r} applies to the arena only; a family's sample() "
-                         "draws the states")
-    if reference is not None and not isinstance(reference, FamilyReferenceSettings):
-        raise TypeError(f"reference for a family must be FamilyReferenceSettings, got "
-                        f"{type(reference).__name__}")

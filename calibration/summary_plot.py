@@ -234,11 +234,11 @@ def plot_calibration_summary(run: Any, *, fig: Any = None, max_rank: int = 20) -
     _table(ref_ax, rows, columns, title="reference optimum J*: quality", fontsize=7.5,
            first=0.5)
     _timing_panel(fig.add_subplot(grid[2, 1]), run)
-    settings = spec.reference.to_dict() if hasattr(spec.reference, "to_dict") else {}
+    settings = spec.reference_settings()
+    label = getattr(spec.reference, "label", type(spec.reference).__name__)
     fig.suptitle(
         f"Calibration summary: R = {spec.n_environments} environments, epsilon = {run.epsilon:g}, "
         f"seed {spec.seed}, states '{spec.states}'"
-        + (f", reference of {settings.get('n_samples')} samples + "
-           f"{'scipy polish' if spec.family is not None else 'IPOPT'}" if settings else ""),
+        + (f", reference of {settings.get('n_samples')} samples + {label}" if settings else ""),
         fontsize="large")
     return fig

@@ -32,19 +32,24 @@ from typing import Any, Unpack
 
 import numpy as np
 
-from nmpc_gap.arena.scene import SceneDistribution
-from nmpc_gap.arena.waypoint import MPCConfig
 from nmpc_gap.calibration.aggregate import gap_quantile, reference_figures, split_records
+from nmpc_gap.calibration.arena_family import ArenaFamily
 from nmpc_gap.calibration.driver import execute
-from nmpc_gap.calibration.family_validation import family_validation_spec
+from nmpc_gap.calibration.family import FamilySpec
 from nmpc_gap.calibration.files import savez_atomic, write_text_atomic
 from nmpc_gap.calibration.options import VALIDATION_DEFAULTS, ValidationOptions, split_options
-from nmpc_gap.calibration.reference import ReferenceSettings
-from nmpc_gap.calibration.spec import ClosedLoopSettings, DenseCheckSettings, RunSpec
+from nmpc_gap.calibration.spec import DenseCheckSettings, RunSpec, as_reference
 from nmpc_gap.certify._validation import check_positive_int, check_probability
 from nmpc_gap.certify.binomial import clopper_pearson
 from nmpc_gap.certify.records import CertificateError, to_jsonable
-from nmpc_gap.mpc.certificate import CalibrationCertificate, KeySource, config_hash, diff_configs
+from nmpc_gap.mpc.certificate import (
+    CalibrationCertificate,
+    CertificateMismatchError,
+    KeySource,
+    config_hash,
+    diff_configs,
+)
+from nmpc_gap.mpc.family import check_family
 from nmpc_gap.mpc.signing import as_signing_key
 
 __all__ = ["ValidationResult", "validate", "validate_many", "save_validation",
@@ -169,6 +174,20 @@ def _load(cert: CertificateSource, verify_key: KeySource | None = None
     return cert
 
 
+def certificate_family(cert: CalibrationCertificate, family: Any) -> Any:
+    """The family to validate ``cert`` with: ``family``, checked against the certificate (name,
+    identity hash and, for a family other than the arena, its configuration); without one, the
+    arena the certificate describes (the compatibility default of arena certificates)."""
+    if family is None:  # the compatibility default: arena certificates name no family
+        if cert.records_family:
+            raise CertificateError(f"certificate was made for family {cert.family!r}: pass that "
+                                   "family, validate(cert, n, family=...) (CLI: --family "
+                                   "module:attribute)")
+        family = ArenaFamily.from_certificate(cert)
+    check_family(cert, family)
+    return family
+
+
 def spec_from_certificates(
     certificates: Sequence[CalibrationCertificate],
     n_environments: int,
@@ -176,51 +195,40 @@ def spec_from_certificates(
     seed: int | None = None,
     dense_check: float | DenseCheckSettings = 0.0,
     family: Any = None,
+    reference: Any = None,
 ) -> RunSpec:
     """The validation :class:`RunSpec` of certificates that differ only in ``N_p`` (of
-    ``family``, which a family other than the arena's certificates need)."""
+    ``family``, which a family other than the arena's certificates need). The reference is the
+    calibration's (rebuilt from the certificate's settings) unless ``reference`` is given."""
     first = certificates[0]
     for c in certificates:
         c.check_usable()
-    fam_spec = family_validation_spec(certificates, n_environments, family, seed=seed,
-                                      dense_check=dense_check)
-    if fam_spec is not None:
-        return fam_spec
-    base = {k: v for k, v in first.config.items()}
-    base_mpc = dict(base["mpc"])
+    fam = FamilySpec.of(certificate_family(first, family))
+    if fam.states != first.states:
+        raise CertificateMismatchError(f"certificate was made at states={first.states!r}, the "
+                                       f"family poses its problems at {fam.states!r}")
+    base = _without_n_samples(first.config)
     for c in certificates[1:]:
-        other = dict(c.config)
-        other_mpc = dict(other["mpc"])
-        other_mpc["n_samples"] = base_mpc["n_samples"]
-        other["mpc"] = other_mpc
-        diffs = diff_configs(base, other)
+        certificate_family(c, fam.obj)
+        diffs = diff_configs(base, _without_n_samples(c.config))
         if diffs or c.states != first.states or \
                 c.reference.get("settings") != first.reference.get("settings"):
             raise ValueError("certificates validated together must differ only in N_p; "
                              f"N_p={c.n_samples} vs N_p={first.n_samples} differ in: "
                              + ("; ".join(diffs) or "states / reference settings"))
-    mpc = MPCConfig.from_dict(base_mpc)
-    dist_d = {k: v for k, v in base["scene_distribution"].items() if k != "kind"}
-    dist_d["grid_shape"] = tuple(dist_d["grid_shape"])
-    dist = SceneDistribution(**dist_d)
-    try:
-        ref = ReferenceSettings.from_dict(first.reference["settings"])
-    except (KeyError, TypeError) as exc:
-        raise CertificateError(f"certificate has no usable reference settings ({exc}); it was "
-                               "not produced by nmpc_gap.calibration.calibrate") from None
-    cl = first.reference.get("closed_loop")
-    closed_loop = ClosedLoopSettings(**cl) if cl else ClosedLoopSettings()
-    dense = DenseCheckSettings.for_certificate(dense_check, first.reference)
+    if reference is None:
+        try:
+            reference = fam.reference_from_dict(first.reference["settings"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise CertificateError(f"certificate has no usable reference settings ({exc}); it "
+                                   "was not produced by nmpc_gap.calibration.calibrate") from None
     spec = RunSpec(
         n_environments=check_positive_int("n_environments", n_environments),
         n_samples=tuple(int(c.n_samples) for c in certificates),
         seed=first.seed if seed is None else seed,
-        states=first.states,
-        mpc=mpc,
-        scene_distribution=dist,
-        reference=ref,
-        dense=dense,
-        closed_loop=closed_loop,
+        family=fam,
+        reference=as_reference(reference, fam),
+        dense=DenseCheckSettings.for_certificate(dense_check, first.reference),
         kind="validation",
     )
     for c in certificates:
@@ -228,6 +236,12 @@ def spec_from_certificates(
         if config_hash(mine) != c.config_hash:
             c.check_matches(mine)  # raises, naming the fields (e.g. package_version)
     return spec
+
+
+def _without_n_samples(config: dict[str, Any]) -> dict[str, Any]:
+    out = dict(config)
+    out["mpc"] = {k: v for k, v in dict(out.get("mpc", {})).items() if k != "n_samples"}
+    return out
 
 
 def _result(cert: CalibrationCertificate, k: int, spec: RunSpec,
@@ -284,7 +298,8 @@ def validate_many(
     level = check_probability("interval_level", settings["interval_level"], high_open=True)
     _, execution = split_options(dict(options), "validate_many", spec=False)
     spec = spec_from_certificates(certs, n_environments, seed=settings["seed"],
-                                  dense_check=settings["dense_check"], family=settings["family"])
+                                  dense_check=settings["dense_check"], family=settings["family"],
+                                  reference=settings["reference"])
     records, timing = execute(spec, desc="validate", **execution)
     return {cert.n_samples: _result(cert, k, spec, records, level, timing)
             for k, cert in enumerate(certs)}

@@ -21,16 +21,9 @@ import numpy as np
 
 from nmpc_gap.arena.grid import EDGE_TOLERANCE, WORKSPACE_LOW, cell_size
 from nmpc_gap.arena.scene import BARRIER_MARGIN, BARRIER_OBSTACLE_VALUE, Scene, barrier
-from nmpc_gap.arena.unicycle import COLLISION_DISTANCE, TWO_PI
+from nmpc_gap.arena.unicycle import COLLISION_DISTANCE, wrap_heading
 
-__all__ = ["wrap", "GridQueries", "ArrayQueries", "queries_for"]
-
-
-def wrap(theta: float) -> float:
-    """:func:`~nmpc_gap.arena.unicycle.wrap_angle` of one float (Python's ``%`` on floats is
-    numpy's ``mod``: the same ``fmod`` and sign correction)."""
-    t = theta % TWO_PI
-    return 0.0 if t >= TWO_PI else t
+__all__ = ["GridQueries", "ArrayQueries", "queries_for", "wrap_heading"]
 
 
 class ArrayQueries:

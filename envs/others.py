@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from nmpc_gap.arena.grid import EDGE_TOLERANCE, cell_bounds
 from nmpc_gap.arena.scene import Scene
-from nmpc_gap.arena.unicycle import ANGULAR_GAIN, LINEAR_GAIN, TWO_PI, U_HIGH, U_LOW
+from nmpc_gap.arena.unicycle import ANGULAR_GAIN, LINEAR_GAIN, U_HIGH, U_LOW, pose_step
 
 __all__ = ["ARRIVAL_TOLERANCE", "ALIGN_TOLERANCE", "CellRandomWalk"]
 
@@ -205,13 +205,7 @@ class CellRandomWalk:
             if parked:
                 v = omega = 0.0
 
-            # unicycle_step; heading wrapped to [0, 2 pi) as wrap_angle does
-            new_heading = (heading + omega * dt) % TWO_PI
-            if new_heading >= TWO_PI:
-                new_heading = 0.0
-            cos_h, sin_h = cos(heading), sin(heading)
-            v_dt = v * dt
-            mx, my = px + v_dt * cos_h, py + v_dt * sin_h
+            mx, my, new_heading = pose_step(px, py, heading, v, omega, dt)
 
             # The rectangle spanned by the segment's two (equal or 4-adjacent, free) cells is
             # convex, so staying in it keeps the robot out of obstacle cells and inside W.
@@ -221,6 +215,5 @@ class CellRandomWalk:
                     and queries.free(mx, my)):
                 out.append([mx, my, new_heading])
             else:  # turn on the spot: the step with controls * (0, 1)
-                zero_dt = (v * 0.0) * dt
-                out.append([px + zero_dt * cos_h, py + zero_dt * sin_h, new_heading])
+                out.append(list(pose_step(px, py, heading, v * 0.0, omega, dt)))
         return out

@@ -31,6 +31,7 @@ from nmpc_gap.arena.episodes import (
     certificate_fields,
 )
 from nmpc_gap.arena.scene import Scene, SceneDistribution, nearest_distance
+from nmpc_gap.arena.shape_scenes import distribution_from_dict
 from nmpc_gap.arena.unicycle import COLLISION_DISTANCE
 from nmpc_gap.arena.waypoint import MPCConfig, PercentileMPC
 from nmpc_gap.envs import UNICYCLE_GRID_ID
@@ -267,8 +268,8 @@ def build_controller(
             else CalibrationCertificate.from_json(certificate, verify_key=verify_key))
     if config is None:
         config = MPCConfig.from_dict(cert.config["mpc"])
-    params = {k: v for k, v in cert.config.get("scene_distribution", {}).items() if k != "kind"}
-    mpc = PercentileMPC(config=config, scene_distribution=SceneDistribution(**params))
+    dist = distribution_from_dict(cert.config.get("scene_distribution", {}))
+    mpc = PercentileMPC(config=config, scene_distribution=dist)
     mpc.attach(cert, verify_key=verify_key)
     return mpc
 

@@ -22,8 +22,8 @@ from numpy.typing import ArrayLike, NDArray
 from nmpc_gap.arena.distance_field import distance_field
 from nmpc_gap.arena.grid import GRID_SHAPE
 from nmpc_gap.arena.scene import Scene, SceneDistribution
-from nmpc_gap.arena.unicycle import COLLISION_DISTANCE, DT, TWO_PI, U_HIGH, U_LOW
-from nmpc_gap.envs.arena_queries import agent_collision, nearest, queries_for, wrap
+from nmpc_gap.arena.unicycle import COLLISION_DISTANCE, DT, TWO_PI, U_HIGH, U_LOW, pose_step
+from nmpc_gap.envs.arena_queries import agent_collision, nearest, queries_for, wrap_heading
 from nmpc_gap.envs.others import CellRandomWalk
 from nmpc_gap.envs.scenes import check_scene, scene_template
 
@@ -385,11 +385,8 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         previous_distance = self._distance
 
         self._move_others()
-        # unicycle_step on floats, heading wrapped as wrap_angle does
-        x, y, heading = self._agent
-        v_dt = v * self.dt
-        x, y = x + v_dt * math.cos(heading), y + v_dt * math.sin(heading)
-        self._agent = [x, y, wrap(heading + omega * self.dt)]
+        x, y, heading = pose_step(*self._agent, v, omega, self.dt)
+        self._agent = [x, y, heading]
         self._trail.append((x, y))
         self._steps += 1
         queries = self._queries
@@ -521,8 +518,9 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         self._field = distance_field(scene)
         # the poses as floats, headings wrapped (wrap_angle; the scene's are already)
         x, y, heading = (float(v) for v in scene.agent)
-        self._agent = [x, y, wrap(heading)]
-        self._others = [[float(px), float(py), wrap(float(h))] for px, py, h in scene.others]
+        self._agent = [x, y, wrap_heading(heading)]
+        self._others = [[float(px), float(py), wrap_heading(float(h))]
+                        for px, py, h in scene.others]
         others = np.array(self._others, dtype=np.float64).reshape(-1, 3)
         self._others_velocity = [[0.0, 0.0] for _ in range(self.n_others)]
         self._obstacles_obs = np.array(scene.obstacle_mask, dtype=np.int8)
@@ -566,7 +564,7 @@ class UnicycleGridEnv(gym.Env[dict[str, np.ndarray], np.ndarray]):
         x, y, heading = pose  # np.clip is maximum, then minimum
         x = (high_x if x > high_x else x) if x > low_x else low_x
         y = (high_y if y > high_y else y) if y > low_y else low_y
-        heading = wrap((TWO_PI if heading > TWO_PI else heading) if heading > 0.0 else 0.0)
+        heading = wrap_heading((TWO_PI if heading > TWO_PI else heading) if heading > 0.0 else 0.0)
         if heading >= _HEADING_ROUNDS_TO_TWO_PI:
             heading = 0.0
         return [x, y, heading]

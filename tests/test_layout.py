@@ -185,3 +185,48 @@ def test_public_names_of_0_1_still_import(package):
     missing = [n for n in PUBLIC_0_1[package] if not hasattr(module, n)]
     assert missing == []
     assert set(PUBLIC_0_1[package]) <= set(module.__all__)
+
+
+def _private(name: str) -> bool:
+    return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
+
+
+def _private_crossings(path: pathlib.Path) -> list[str]:
+    """Private names ``path`` takes from another module: ``from m import _x`` of a package
+    module, and ``obj._x`` where nothing in this file defines ``_x``."""
+    tree = ast.parse(path.read_text())
+    defined: set[str] = set()
+    outside: set[str] = set()  # names bound to other libraries (argparse._SubParsersAction)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            outside.update((a.asname or a.name).split(".")[0] for a in node.names
+                           if not a.name.startswith("nmpc_gap"))
+        elif isinstance(node, ast.ImportFrom) and not (node.module or "").startswith("nmpc_gap") \
+                and not node.level:
+            outside.update(a.asname or a.name for a in node.names)
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
+            defined.add(node.name)
+        elif isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            defined.add(node.id)
+        elif isinstance(node, ast.Attribute) and isinstance(node.ctx, (ast.Store, ast.Del)):
+            defined.add(node.attr)
+        elif isinstance(node, ast.arg):
+            defined.add(node.arg)
+        elif isinstance(node, ast.Constant) and isinstance(node.value, str) \
+                and node.value.isidentifier():
+            defined.add(node.value)  # setattr(obj, "_x", ...) / __slots__ / getattr by name
+    bad = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("nmpc_gap"):
+            bad += [f"from {node.module} import {a.name}" for a in node.names if _private(a.name)]
+        elif isinstance(node, ast.Attribute) and _private(node.attr) \
+                and node.attr not in defined and not (
+                    isinstance(node.value, ast.Name) and node.value.id in outside):
+            bad.append(f"{ast.unparse(node)} (line {node.lineno})")
+    return bad
+
+
+@pytest.mark.parametrize("name", sorted(MODULES))
+def test_no_private_name_crosses_a_module(name):
+    """ARCHITECTURE.md: no private name (leading underscore) is used across modules."""
+    assert _private_crossings(MODULES[name]) == []

@@ -19,7 +19,6 @@ form (``{"type": "rectangle" | "circle" | "point", ...}``).
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -38,7 +37,6 @@ __all__ = [
     "in_any",
     "in_union_interior",
     "segment_enters",
-    "distance_to",
     "rasterise",
     "squeeze_points",
     "centre_of",
@@ -294,14 +292,6 @@ def segment_enters(A: np.ndarray, B: np.ndarray, shapes: Sequence[Shape], tol: f
         if near.any():
             idx = np.flatnonzero(near)
             out[idx] |= s.segment_enters(A[idx], B[idx], tol)
-    return out
-
-
-def distance_to(P: np.ndarray, shapes: Sequence[Shape]) -> np.ndarray:
-    """Distance (...,) from ``P`` to the nearest closed shape (``inf`` with no shape)."""
-    out = np.full(P.shape[:-1], math.inf)
-    for s in shapes:
-        out = np.minimum(out, s.distance(P))
     return out
 
 

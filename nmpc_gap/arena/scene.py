@@ -33,12 +33,12 @@ from nmpc_gap.arena.grid import (
     check_points,
 )
 from nmpc_gap.arena.scene_fields import (
+    DistributionDict,
     check_general,
     check_pose,
     check_radii,
     check_shapes,
     check_workspace,
-    distribution_dict,
     frozen_array,
     geometry_dict,
     geometry_kwargs,
@@ -399,7 +399,7 @@ class Scene(SerializableCertificate):
 
 # --------------------------------------------------------------------------- SceneDistribution
 @dataclass(frozen=True)
-class SceneDistribution:
+class SceneDistribution(DistributionDict):
     """Uniform distribution over the paper's environment set ``D`` (Section IV-C).
 
     A draw is uniform over the scenes that satisfy the paper's three rules:
@@ -415,6 +415,8 @@ class SceneDistribution:
 
     Sampling is rejection over whole scenes, so the result is exactly uniform on ``D``.
     """
+
+    KIND: ClassVar[str] = "nmpc_gap.SceneDistribution"
 
     n_obstacles: int = 8
     """Number of static obstacle cells ``SO`` (paper: 8)."""
@@ -446,10 +448,6 @@ class SceneDistribution:
                 f"grid needs a free cell for the agents), got n_obstacles={n_obs}, "
                 f"n_goals={n_goals}"
             )
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-JSON parameters (for configuration hashes)."""
-        return distribution_dict(self, "nmpc_gap.SceneDistribution")
 
     def sample(self, rng: int | np.random.Generator | None = None) -> Scene:
         """One scene, uniform on ``D``; everything is drawn from ``rng``.

@@ -9,7 +9,7 @@ import math
 import numbers
 from collections.abc import Sequence
 from dataclasses import asdict
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -138,6 +138,36 @@ def _lists(value: Any) -> Any:
 def distribution_dict(distribution: Any, kind: str) -> dict[str, Any]:
     """A scene distribution's ``to_dict``: ``kind`` then its fields, tuples as lists."""
     return {"kind": kind, **{k: _lists(v) for k, v in asdict(distribution).items()}}
+
+
+def _tuples(value: Any) -> Any:
+    return tuple(_tuples(v) for v in value) if isinstance(value, tuple | list) else value
+
+
+class DistributionDict:
+    """``to_dict`` / ``from_dict`` of a scene distribution (a frozen dataclass whose ``KIND``
+    names it in the dict): plain JSON for configuration hashes, and back."""
+
+    KIND: ClassVar[str]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain-JSON parameters (for configuration hashes): ``kind`` then the fields."""
+        return distribution_dict(self, self.KIND)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Any:
+        """The distribution of a :meth:`to_dict` (e.g. a certificate's ``scene_distribution``)."""
+        return cls(**distribution_fields(data, cls.KIND))
+
+
+def distribution_fields(data: Any, kind: str) -> dict[str, Any]:
+    """The keyword arguments of a distribution from its ``to_dict`` (inverse of
+    :func:`distribution_dict`): ``kind``, if present, must be ``kind``; lists become tuples."""
+    if not isinstance(data, dict):
+        raise TypeError(f"a scene distribution's dict must be a dict, got {type(data).__name__}")
+    if data.get("kind", kind) != kind:
+        raise ValueError(f"scene distribution kind {data.get('kind')!r} is not {kind!r}")
+    return {k: _tuples(v) for k, v in data.items() if k != "kind"}
 
 
 def geometry_kwargs(geo: Any) -> dict[str, Any]:

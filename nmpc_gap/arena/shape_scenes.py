@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -28,8 +28,8 @@ from nmpc_gap.arena.grid import (
     WORKSPACE_LOW,
     check_grid_shape,
 )
-from nmpc_gap.arena.scene import Scene
-from nmpc_gap.arena.scene_fields import distribution_dict
+from nmpc_gap.arena.scene import Scene, SceneDistribution
+from nmpc_gap.arena.scene_fields import DistributionDict
 from nmpc_gap.arena.unicycle import ROBOT_RADIUS
 from nmpc_gap.certify._validation import (
     as_generator,
@@ -38,7 +38,7 @@ from nmpc_gap.certify._validation import (
     check_positive_int,
 )
 
-__all__ = ["ShapeSceneDistribution"]
+__all__ = ["ShapeSceneDistribution", "distribution_from_dict"]
 
 
 def _range(name: str, value: Any) -> tuple[float, float]:
@@ -52,8 +52,10 @@ def _range(name: str, value: Any) -> tuple[float, float]:
 
 
 @dataclass(frozen=True)
-class ShapeSceneDistribution:
+class ShapeSceneDistribution(DistributionDict):
     """Random general scenes (see the module docstring); ``sample(rng)`` draws one."""
+
+    KIND: ClassVar[str] = "nmpc_gap.ShapeSceneDistribution"
 
     workspace: tuple[tuple[float, float], tuple[float, float]] = (
         tuple(WORKSPACE_LOW.tolist()), tuple(WORKSPACE_HIGH.tolist()))  # fmt: skip
@@ -86,10 +88,6 @@ class ShapeSceneDistribution:
         check_positive_float("goal_tolerance", self.goal_tolerance)
         check_nonnegative_float("agent_radius", self.agent_radius)
         check_nonnegative_float("other_radius", self.other_radius)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain-JSON parameters (for configuration hashes)."""
-        return distribution_dict(self, "nmpc_gap.ShapeSceneDistribution")
 
     def sample(self, rng: int | np.random.Generator | None = None) -> Scene:
         """One scene, everything drawn from ``rng``; a ``RuntimeError`` if none satisfying the
@@ -135,3 +133,15 @@ class ShapeSceneDistribution:
         if float(field(np.array([poses[0][:2]]))[0]) >= field.unreachable_value:
             return None
         return scene
+
+
+def distribution_from_dict(data: dict[str, Any]) -> SceneDistribution | ShapeSceneDistribution:
+    """The scene distribution a ``to_dict`` describes, by its ``kind`` (a grid
+    :class:`~nmpc_gap.arena.scene.SceneDistribution` when it names none)."""
+    kinds = {"nmpc_gap.SceneDistribution": SceneDistribution,
+             "nmpc_gap.ShapeSceneDistribution": ShapeSceneDistribution}
+    kind = data.get("kind", "nmpc_gap.SceneDistribution") if isinstance(data, dict) else None
+    if kind not in kinds:
+        raise ValueError(f"unknown scene distribution kind {kind!r}; expected one of "
+                         f"{sorted(kinds)}")
+    return kinds[kind].from_dict(data)

@@ -39,7 +39,8 @@ __all__ = [
     "LINEAR_GAIN",
     "ANGULAR_GAIN",
     "wrap_angle",
-    "clip_controls",
+    "wrap_heading",
+    "pose_step",
     "unicycle_step",
     "lyapunov_control",
     "lyapunov_rollout",
@@ -95,10 +96,20 @@ def _leading(name_a: str, a: np.ndarray, name_b: str, b: np.ndarray) -> tuple[in
         ) from None
 
 
-def clip_controls(controls: Any) -> np.ndarray:
-    """Controls ``(..., 2)`` clipped to the input box ``U``."""
-    u = _last_axis("controls", controls, 2)
-    return np.clip(u, U_LOW, U_HIGH)
+def wrap_heading(theta: float) -> float:
+    """:func:`wrap_angle` of one float (Python's ``%`` on floats is numpy's ``mod``: the same
+    ``fmod`` and sign correction)."""
+    t = theta % TWO_PI
+    return 0.0 if t >= TWO_PI else t
+
+
+def pose_step(x: float, y: float, heading: float, v: float, omega: float, dt: float
+              ) -> tuple[float, float, float]:
+    """:func:`unicycle_step` of one robot on Python floats (the environment's step, no array
+    overhead): ``(x + v dt cos theta, y + v dt sin theta, wrap(theta + omega dt))``."""
+    v_dt = v * dt
+    return (x + v_dt * math.cos(heading), y + v_dt * math.sin(heading),
+            wrap_heading(heading + omega * dt))
 
 
 def unicycle_step(states: Any, controls: Any, dt: float = DT) -> np.ndarray:
@@ -109,7 +120,7 @@ def unicycle_step(states: Any, controls: Any, dt: float = DT) -> np.ndarray:
     states : array_like (..., 3)
         ``(p_x, p_y, theta)``.
     controls : array_like (..., 2)
-        ``(v, omega)``, used as given (not clipped; see :func:`clip_controls`).
+        ``(v, omega)``, used as given (not clipped to ``U``).
     dt : float
         ``Delta t``, default :data:`DT`.
 

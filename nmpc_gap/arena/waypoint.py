@@ -40,12 +40,11 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 import numpy as np
 
-from nmpc_gap._version import __version__
 from nmpc_gap.arena.observations import (
     NEEDS,
     batch_inputs,
@@ -53,6 +52,7 @@ from nmpc_gap.arena.observations import (
     scene_from_observation,
 )
 from nmpc_gap.arena.scene import Scene, SceneDistribution
+from nmpc_gap.arena.shape_scenes import distribution_from_dict
 from nmpc_gap.arena.unicycle import U_HIGH, U_LOW
 from nmpc_gap.arena.waypoint_batch import BatchStep
 from nmpc_gap.arena.waypoint_config import PREDICTIONS, MPCConfig
@@ -64,8 +64,15 @@ from nmpc_gap.arena.waypoint_problem import (
 from nmpc_gap.arena.waypoint_step import CompiledStep, step_kernel
 from nmpc_gap.certify._validation import as_generator, check_costs
 from nmpc_gap.certify.percentile import result_at, result_from_costs, select_best
-from nmpc_gap.mpc.certificate import CalibrationCertificate, KeySource, config_hash
+from nmpc_gap.mpc.certificate import (
+    ARENA_FAMILY,
+    CalibrationCertificate,
+    FamilyTerms,
+    KeySource,
+    register_family_terms,
+)
 from nmpc_gap.mpc.family import check_attachable
+from nmpc_gap.mpc.sampling import SamplingMPC
 from nmpc_gap.mpc.solution import MPCSolution
 
 __all__ = [
@@ -79,9 +86,26 @@ __all__ = [
 
 
 
-@dataclass
-class PercentileMPC:
+def _recalibrate_command(data: dict[str, Any]) -> str:
+    """The ``nmpc-gap calibrate`` command that remakes an arena certificate."""
+    states = " --states closed_loop" if data.get("states") == "closed_loop" else ""
+    return (f"nmpc-gap calibrate --environments {data['n_environments'] + data['failures']} "
+            f"--samples {data['n_samples']} --epsilon {float(data['epsilon']):g} "
+            f"--seed {data['seed']}{states} --out DIR")
+
+
+register_family_terms(ARENA_FAMILY, FamilyTerms(units="m", recalibrate=_recalibrate_command))
+"""The arena's certificates state gaps in metres (path lengths ``S``)."""
+
+
+@dataclass(init=False)
+class PercentileMPC(SamplingMPC):
     """The percentile-sampling waypoint MPC (eqs. NMPC-A/B) with optional run-time certificate.
+
+    A :class:`~nmpc_gap.SamplingMPC` preset: the decision is a waypoint in the annulus around
+    the robot, the policy the Lyapunov controller, the cost the shortest-path length ``S``;
+    the same problem written with the generic parts is
+    :func:`~nmpc_gap.arena.waypoint_sampling.waypoint_sampling_mpc`.
 
     Parameters
     ----------
@@ -92,6 +116,17 @@ class PercentileMPC:
         configuration a calibration certificate must match.
     rng : int, Generator or None
         Default randomness for :meth:`solve` / :meth:`act`.
+    certificate : CalibrationCertificate, optional
+        Attached at once (:meth:`attach`).
+    backend : {"auto", "numba", "numpy"}
+        How a step is computed: ``"numba"`` one fused compiled call (draw, cost, choice,
+        control), ``"numpy"`` the vectorised :class:`WaypointProblem`; ``"auto"`` (default)
+        numba where it is installed. Not part of the certified configuration: both give the
+        same samples, choices and controls (tested). ``kernel`` is its former name.
+    batch_parallel : bool
+        Spread a batch's robots (:meth:`solve_batch`, ``act`` on a vector env) over numba's
+        threads: the same results; faster on idle cores, slower on a loaded machine, where the
+        batch waits for its slowest thread (off by default; not part of the configuration).
 
     Examples
     --------
@@ -102,19 +137,33 @@ class PercentileMPC:
     (2,)
     """
 
-    config: MPCConfig = field(default_factory=MPCConfig)
-    scene_distribution: SceneDistribution = field(default_factory=SceneDistribution)
-    rng: Any = None
-    certificate: CalibrationCertificate | None = None
-    kernel: str = "auto"
-    """Feasibility implementation, see :class:`WaypointProblem` (not part of the certified
-    configuration: both kernels give the same results)."""
-    batch_parallel: bool = False
-    """Spread a batch's robots (:meth:`solve_batch`, ``act`` on a vector env) over numba's
-    threads: the same results; faster on idle cores, slower on a loaded machine, where the
-    batch waits for its slowest thread (off by default; not part of the configuration)."""
+    config: MPCConfig
+    scene_distribution: SceneDistribution
+    rng: Any
+    certificate: CalibrationCertificate | None
+    backend: str
+    batch_parallel: bool
 
-    def __post_init__(self) -> None:
+    backends: ClassVar[tuple[str, ...]] = ("numba", "numpy")
+
+    def __init__(
+        self,
+        config: MPCConfig | None = None,
+        scene_distribution: SceneDistribution | None = None,
+        rng: Any = None,
+        certificate: CalibrationCertificate | None = None,
+        backend: str = "auto",
+        batch_parallel: bool = False,
+        *,
+        kernel: str | None = None,
+    ) -> None:
+        self.config = MPCConfig() if config is None else config
+        self.scene_distribution = (SceneDistribution() if scene_distribution is None
+                                   else scene_distribution)
+        self.rng = rng
+        self.certificate = certificate
+        self.backend = backend if kernel is None else kernel
+        self.batch_parallel = batch_parallel
         if not isinstance(self.config, MPCConfig):
             raise TypeError(f"config must be an MPCConfig, got {type(self.config).__name__}")
         self._rng = as_generator(self.rng)
@@ -123,17 +172,42 @@ class PercentileMPC:
         if self.certificate is not None:
             self.attach(self.certificate)
 
+    @property
+    def kernel(self) -> str:
+        """The former name of :attr:`backend` (``"auto"``, ``"numba"`` or ``"numpy"``)."""
+        return self.backend
+
+    @kernel.setter
+    def kernel(self, value: str) -> None:
+        self.backend = value
+
+    @property
+    def n_samples(self) -> int:  # type: ignore[override]
+        """``N_p`` (``config.n_samples``)."""
+        return self.config.n_samples
+
+    @property
+    def horizon(self) -> int:  # type: ignore[override]
+        """Rollout steps ``H`` (``config.horizon``)."""
+        return self.config.horizon
+
+    @property
+    def infeasible_cost(self) -> float:  # type: ignore[override]
+        """The cost of an infeasible waypoint (``config.infeasible_cost``)."""
+        return self.config.infeasible_cost
+
+    @property
+    def backend_in_use(self) -> str:
+        """``"numba"`` when the next step runs the compiled step, else ``"numpy"``."""
+        return "numba" if self.compiled_steps()[0] is not None else "numpy"
+
     # ------------------------------------------------------------- certificates
-    def configuration(self) -> dict[str, Any]:
-        """What a calibration certificate for this controller must have been made for."""
+    def certified_settings(self) -> dict[str, Any]:
+        """The controller settings and the scene distribution a certificate binds."""
         return {
             "mpc": self.config.to_dict(),
             "scene_distribution": self.scene_distribution.to_dict(),
-            "package_version": __version__,
         }
-
-    def config_hash(self) -> str:
-        return config_hash(self.configuration())
 
     def attach(self, certificate: CalibrationCertificate | str | os.PathLike[str], *,
                verify_key: KeySource | None = None, family: Any = None) -> None:
@@ -160,14 +234,15 @@ class PercentileMPC:
         rng: Any = None,
         kernel: str = "auto",
         verify_key: KeySource | None = None,
+        backend: str | None = None,
     ) -> PercentileMPC:
         """Controller configured as the certificate says (checked as :meth:`attach` does;
         ``verify_key``: the signature must verify)."""
         cert = CalibrationCertificate.from_json(path, verify_key=verify_key)
         cfg = MPCConfig.from_dict(cert.config["mpc"])
-        params = {k: v for k, v in cert.config["scene_distribution"].items() if k != "kind"}
-        dist = scene_distribution or SceneDistribution(**params)
-        mpc = cls(config=cfg, scene_distribution=dist, rng=rng, kernel=kernel)
+        dist = scene_distribution or distribution_from_dict(cert.config["scene_distribution"])
+        mpc = cls(config=cfg, scene_distribution=dist, rng=rng,
+                  backend=kernel if backend is None else backend)
         mpc.attach(cert)
         return mpc
 
@@ -178,22 +253,25 @@ class PercentileMPC:
         return state
 
     # ------------------------------------------------------------------ solving
-    def _fast_steps(self) -> tuple[CompiledStep | None, BatchStep]:
-        """The compiled single step (None: the problem object's path) and the batched step of
-        the current ``config`` and ``kernel`` (rebuilt when either is reassigned)."""
+    def compiled_steps(self) -> tuple[CompiledStep | None, BatchStep]:
+        """The backend's steps: the compiled single step (None: the ``"numpy"`` backend, the
+        problem object's path) and the batched step of the current ``config`` and
+        ``backend`` (rebuilt when either is reassigned)."""
         st = self._steps
-        if st is None or st[0] is not self.config or st[1] != self.kernel:
+        if st is None or st[0] is not self.config or st[1] != self.backend:
+            self.check_backend(self.backend)
             compiled = CompiledStep(self.config) if (
-                self.kernel in ("auto", "numba") and step_kernel() is not None
+                self.backend in ("auto", "numba") and step_kernel() is not None
                 and type(self).problem is PercentileMPC.problem) else None
-            st = self._steps = (self.config, self.kernel, compiled, BatchStep(self.config))
+            st = self._steps = (self.config, self.backend, compiled, BatchStep(self.config))
         return st[2], st[3]
 
     def problem(
         self, state: Any, scene: Scene, others: Any = None, *, others_velocity: Any = None
     ) -> WaypointProblem:
         return WaypointProblem(
-            scene, state, others, self.config, others_velocity=others_velocity, kernel=self.kernel
+            scene, state, others, self.config, others_velocity=others_velocity,
+            kernel=self.backend
         )
 
     def solve(
@@ -217,7 +295,7 @@ class PercentileMPC:
         and answer (tested).
         """
         g = self._rng if rng is None else as_generator(rng)
-        compiled = self._fast_steps()[0]
+        compiled = self.compiled_steps()[0]
         step = None if compiled is None else compiled.run(state, scene, others,
                                                           others_velocity, g)
         if step is not None:  # the whole step in one compiled call, no problem object
@@ -334,7 +412,7 @@ class PercentileMPC:
         :class:`~nmpc_gap.arena.waypoint_batch.BatchStep` where it applies, else robot by
         robot; either way the answers of single steps in order."""
         size, n, c = X.shape[0], self.config.n_samples, self.config
-        compiled, batch = self._fast_steps()
+        compiled, batch = self.compiled_steps()
         layouts = batch.layouts(scenes) if compiled is not None and size else None
         probs: list[WaypointProblem | None] = [None] * size
         if layouts is not None:  # draw, costs, choice and control in one compiled call

@@ -39,8 +39,8 @@ from nmpc_gap.arena.waypoint_numpy import (
 from nmpc_gap.certify.spaces import Annulus
 
 __all__ = ["WaypointProblem", "Kernels", "numba_kernels", "check_positions", "KERNELS",
-           "goal_distance2", "unicycle_control", "fill_clipped", "predicted_others",
-           "kernel_params", "Layout", "scene_layout", "annulus_clipped"]
+           "goal_distance2", "unicycle_control", "check_state_pose", "fill_clipped",
+           "predicted_others", "kernel_params", "Layout", "scene_layout", "annulus_clipped"]
 
 KERNELS = ("auto", "numpy", "numba")
 _NO_UNIFORMS = np.empty((2, 0))
@@ -211,7 +211,9 @@ def annulus_clipped(x: float, y: float, r_max: float, low: Any, high: Any) -> bo
     return x - r_max < low[0] or y - r_max < low[1] or x + r_max > high[0] or y + r_max > high[1]
 
 
-def _pose(name: str, value: Any) -> np.ndarray:
+def check_state_pose(name: str, value: Any) -> np.ndarray:
+    """A robot state ``(x, y, heading)`` as a float array; a ``ValueError`` naming ``name``
+    unless it is three finite numbers."""
     x = np.asarray(value, dtype=float).reshape(-1)
     if x.shape != (3,) or not all(map(math.isfinite, x.tolist())):
         raise ValueError(f"{name} must be a finite pose (x, y, heading), got {value!r}")
@@ -283,7 +285,7 @@ class WaypointProblem:
         """The built-in model on a grid scene: the reach bounds of :meth:`feasible` hold."""
         self.scene = scene
         self.config = config if config is not None else MPCConfig()
-        self.state = _pose("state", state)
+        self.state = check_state_pose("state", state)
         c = self.config
         self.others, self._trajectory = predicted_others(
             c, scene.other_positions if others is None else others, others_velocity)

@@ -26,8 +26,8 @@ from nmpc_gap.arena.waypoint_config import MPCConfig
 from nmpc_gap.arena.waypoint_problem import (
     Layout,
     WaypointProblem,
-    _pose,
     annulus_clipped,
+    check_state_pose,
     fill_clipped,
     kernel_params,
     numba_kernels,
@@ -115,7 +115,7 @@ class CompiledStep:
         if lay is None:
             return None
         c = self.config
-        pose = _pose("state", state)
+        pose = check_state_pose("state", state)
         if others is None:
             others = scene.other_positions
         agents = _agents_at_rest(others) if (

@@ -100,7 +100,7 @@ def compiled_share(mpc: PercentileMPC, batches: list) -> np.ndarray | None:
     its arguments prepared outside the timing; None when the batch does not run compiled. No
     batching can take a robot's step below this: it is each robot's own draw transform,
     feasibility test, cost and choice."""
-    step = mpc._fast_steps()[1]
+    step = mpc.compiled_steps()[1]
     clock = time.perf_counter
     out = []
     for i, (obs, info) in enumerate(batches):

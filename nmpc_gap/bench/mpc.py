@@ -172,7 +172,7 @@ def step_split(mpc: PercentileMPC, states: list, passes: int) -> np.ndarray:
         for i, (scene, state, positions) in enumerate(states):
             g = np.random.default_rng(i)
             t0 = clock()
-            compiled = mpc._fast_steps()[0]
+            compiled = mpc.compiled_steps()[0]
             assert compiled is not None
             pose, args = compiled.arguments(state, scene, positions, None, as_generator(g))
             t1 = clock()

@@ -16,9 +16,6 @@ is a result (an unbounded gap, a ratio over a zero gap) and its sign matters, wh
 already means "not computed" in the optional fields (``p_hat``, ``gap_summary`` entries), and
 because certificates written by nmpc-gap 0.1 carry these strings and must keep loading. NaN
 has no meaningful sign or size, so it is "no value".
-
-:func:`trusted` builds a frozen dataclass from already validated fields without its
-``__init__`` (for hot paths; the percentile and gap ones fill the instance dict themselves).
 """
 
 from __future__ import annotations
@@ -42,14 +39,11 @@ __all__ = [
     "CertificateError",
     "NOT_SERIALISED",
     "to_jsonable",
-    "field_defaults",
-    "trusted",
     "json_source_path",
     "read_json_file",
 ]
 
 C = TypeVar("C", bound="SerializableCertificate")
-T = TypeVar("T")
 
 
 class CertificateError(ValueError):
@@ -278,24 +272,3 @@ def read_json_file(path: str | os.PathLike[str], what: str = "record") -> Any:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise CertificateError(f"{what}: {p} is not valid JSON ({exc})") from None
-
-
-def field_defaults(cls: type) -> dict[str, Any]:
-    """Every field of dataclass ``cls`` with its default (None where it has none)."""
-    return {f.name: (None if f.default is dataclasses.MISSING else f.default)
-            for f in dataclasses.fields(cls)}
-
-
-def trusted(cls: type[T], defaults: dict[str, Any], **fields: Any) -> T:
-    """An instance of frozen dataclass ``cls`` from already validated fields, without ``__init__``.
-
-    A frozen dataclass's ``__init__`` sets each field through ``object.__setattr__`` (about
-    3 us for :class:`~nmpc_gap.certify.gap.GapCertificate`, 5 % of a benchmark-table trial); this
-    fills ``__dict__`` at once. ``defaults`` (from :func:`field_defaults`) completes the fields
-    the caller leaves out, so the instance is the one ``cls(**fields)`` would give.
-    """
-    obj = object.__new__(cls)
-    d = obj.__dict__
-    d.update(defaults)
-    d.update(fields)
-    return obj

@@ -35,10 +35,10 @@ import time
 from collections.abc import Iterator
 from concurrent.futures import Executor
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from nmpc_gap.commands.checks import add_problem_arg
-from nmpc_gap.commands.family_arg import add_family_arg, family_from_args, reference_from_args
+from nmpc_gap.commands.family_arg import add_family_arg, calibration_family, reference_from_args
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from nmpc_gap.calibration.ranks import RankChoice
@@ -135,19 +135,6 @@ def check_arguments(args: argparse.Namespace) -> RankChoice:
     return choice
 
 
-def problem_options(args: argparse.Namespace, family: Any) -> dict[str, Any]:
-    """``config=`` for ``--problem paper`` (the arena only; the default needs none)."""
-    from nmpc_gap.arena.waypoint import MPCConfig
-    from nmpc_gap.commands.checks import problem_line_of_sight
-
-    if problem_line_of_sight(args):
-        return {}
-    if family is not None:
-        raise ValueError("--problem paper is the arena's waypoint problem; a --family "
-                         "defines its own")
-    return {"config": MPCConfig(line_of_sight=False)}
-
-
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "calibrate",
@@ -196,7 +183,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     choice = check_arguments(args)
-    family = family_from_args(args)
+    family = calibration_family(args)
     from nmpc_gap.calibration.driver import run_calibration
     from nmpc_gap.mpc.signing import load_signing_key, sign_digest
 
@@ -220,14 +207,12 @@ def run(args: argparse.Namespace) -> int:
                 args.epsilon,
                 rank=choice.rank,
                 seed=args.seed,
-                states=args.states,
                 workers=workers,
                 checkpoint=checkpoint,
                 resume=args.resume,
                 progress=not args.no_progress,
                 reference=reference_from_args(args, family),
                 family=family,
-                **problem_options(args, family),
                 dense_check=args.dense_check,
                 batch_size=args.batch_size,
             )

@@ -15,27 +15,44 @@ def add_family_arg(p: argparse.ArgumentParser) -> None:
 
 
 def family_from_args(args: argparse.Namespace) -> Any:
-    """The family ``--family`` names (None: the arena); a bad one is refused naming the flag."""
+    """The family ``--family`` names (None when not given); a bad one is refused naming the
+    flag."""
     text = getattr(args, "family", None)
     if text is None:
         return None
-    from nmpc_gap.calibration.family import ArenaFamily, load_family
+    from nmpc_gap.calibration.family import load_family
 
     try:
-        family = load_family(text)
+        return load_family(text)
     except (ValueError, TypeError) as exc:
         raise type(exc)(f"--family: {exc}") from None
-    return None if isinstance(family, ArenaFamily) and family == ArenaFamily() else family
+
+
+def calibration_family(args: argparse.Namespace) -> Any:
+    """The family ``calibrate`` certifies: ``--family``'s, or (the default) the arena of
+    ``--problem`` and ``--states``, which apply to the arena only."""
+    from nmpc_gap.commands.checks import problem_line_of_sight
+
+    family = family_from_args(args)
+    arena_flags = [flag for flag, given in (
+        ("--problem paper", not problem_line_of_sight(args)),
+        ("--states closed_loop", getattr(args, "states", "start") != "start")) if given]
+    if family is None:
+        from nmpc_gap.arena.waypoint import MPCConfig
+        from nmpc_gap.calibration.arena_family import ArenaFamily
+
+        return ArenaFamily(config=MPCConfig(line_of_sight=problem_line_of_sight(args)),
+                           states=getattr(args, "states", "start"))
+    if arena_flags:
+        raise ValueError(f"{' and '.join(arena_flags)}: the arena's waypoint problem and states; "
+                         f"--family {args.family} defines its own")
+    return family
 
 
 def reference_from_args(args: argparse.Namespace, family: Any) -> Any:
-    """``--reference-samples`` / ``--top-k`` as the arena's or a family's reference settings."""
-    from nmpc_gap.calibration.family import ArenaFamily
-
-    if family is None or isinstance(family, ArenaFamily):
-        from nmpc_gap.calibration.reference import ReferenceSettings
-
-        return ReferenceSettings(n_samples=args.reference_samples, top_k=args.top_k)
+    """``--reference-samples`` / ``--top-k`` as the family's reference settings (the arena's
+    CasADi reference or the sampled default: samples, then the polished best ``top_k``)."""
     from nmpc_gap.calibration.family_reference import FamilyReferenceSettings
 
-    return FamilyReferenceSettings(n_samples=args.reference_samples, top_k=args.top_k)
+    kind = getattr(family, "reference_settings_type", FamilyReferenceSettings)
+    return kind(n_samples=args.reference_samples, top_k=args.top_k)

@@ -37,6 +37,7 @@ import math
 import numbers
 import os
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -65,6 +66,9 @@ __all__ = [
     "GAPS_FILE",
     "ARENA_FAMILY",
     "EMPTY_IDENTITY",
+    "FAMILY_TERMS",
+    "FamilyTerms",
+    "register_family_terms",
 ]
 
 CONFIDENCE_RTOL = 1e-9
@@ -73,7 +77,8 @@ GAPS_FILE = "gaps.npz"
 """The per-environment gaps a calibration writes beside its certificates."""
 _NEW_IN_SCHEMA_2 = {"gaps_digest": "", "signature": None}
 ARENA_FAMILY = "arena"
-"""The family name of the built-in arena's certificates."""
+"""The family a certificate that records none was made for (the schema's default: every
+nmpc-gap 0.1 certificate, and the built-in arena's, which write no family fields)."""
 EMPTY_IDENTITY = hashlib.sha256(b"{}").hexdigest()
 """Identity hash of a family without ``identity()`` (the SHA-256 of ``{}``), the arena's."""
 _FAMILY_DEFAULTS = {"family": ARENA_FAMILY, "family_identity": EMPTY_IDENTITY}
@@ -199,11 +204,33 @@ def _check_numbers(data: dict[str, Any]) -> None:
             f"{data['config_hash'][:16]}..., config hashes to {actual[:16]}...")
 
 
+@dataclass(frozen=True)
+class FamilyTerms:
+    """How certificates of one family speak: the ``units`` of their cost (hence of the bound)
+    when ``config`` states none, and the ``recalibrate`` command that remakes one from its
+    fields (a function of the certificate's dict)."""
+
+    units: str
+    recalibrate: Callable[[dict[str, Any]], str]
+
+
+FAMILY_TERMS: dict[str, FamilyTerms] = {}
+"""Family name -> its :class:`FamilyTerms`, registered by the family's own package (the arena's
+by :mod:`nmpc_gap.arena.waypoint`); this module knows no robot."""
+
+
+def register_family_terms(name: str, terms: FamilyTerms) -> None:
+    """Register how certificates of family ``name`` state their units and recalibration."""
+    FAMILY_TERMS[name] = terms
+
+
 def _recalibrate_command(data: dict[str, Any]) -> str:
-    states = " --states closed_loop" if data.get("states") == "closed_loop" else ""
-    return (f"nmpc-gap calibrate --environments {data['n_environments'] + data['failures']} "
-            f"--samples {data['n_samples']} --epsilon {_number(data['epsilon']):g} "
-            f"--seed {data['seed']}{states} --out DIR")
+    terms = FAMILY_TERMS.get(data.get("family", ARENA_FAMILY))
+    if terms is not None:
+        return terms.recalibrate(data)
+    return (f"nmpc-gap calibrate --family MODULE:ATTRIBUTE --environments "
+            f"{data['n_environments'] + data['failures']} --samples {data['n_samples']} "
+            f"--epsilon {_number(data['epsilon']):g} --seed {data['seed']} --out DIR")
 
 
 def _read_gaps(path: Path, n_samples: int) -> np.ndarray:
@@ -468,14 +495,23 @@ class CalibrationCertificate(SerializableCertificate):
         verify_digest(self.digest, self.signature, k)
 
     @property
+    def records_family(self) -> bool:
+        """Whether the certificate names a family of its own (family fields other than the
+        schema's defaults, which every controller preset's certificate has)."""
+        return (self.family, self.family_identity) != (_FAMILY_DEFAULTS["family"],
+                                                       _FAMILY_DEFAULTS["family_identity"])
+
+    @property
     def units(self) -> str:
         """Units of the cost, hence of ``bound`` and the gaps: ``config["units"]`` where the
-        family states them (:func:`nmpc_gap.mpc.family.family_config`), else ``"m"`` for the
-        arena (a path length) and ``"cost"`` for any other family."""
+        family states them (:func:`nmpc_gap.mpc.family.family_config`), else the registered
+        :class:`FamilyTerms` of the family (the arena's: ``"m"``, a path length), else
+        ``"cost"``."""
         stated = self.config.get("units")
         if isinstance(stated, str) and stated:
             return stated
-        return "m" if self.family == ARENA_FAMILY else "cost"
+        terms = FAMILY_TERMS.get(self.family)
+        return "cost" if terms is None else terms.units
 
     def summary(self) -> str:
         """A few readable lines."""

@@ -39,7 +39,8 @@ from nmpc_gap.mpc.certificate import (
 )
 
 __all__ = ["ARENA_FAMILY", "PROBE_SEED", "family_name", "identity_hash", "stated_configuration",
-           "family_config", "family_units", "check_family", "check_attachable"]
+           "family_config", "family_units", "certified_config", "check_family",
+           "check_attachable"]
 
 PROBE_SEED = 2**32 + 13
 """Seed of the one probe instance read by :func:`stated_configuration` (never a calibration
@@ -142,10 +143,18 @@ def _mismatch(field: str, recorded: Any, actual: Any) -> CertificateMismatchErro
                                     f"{recorded!r}, controller {actual!r}")
 
 
+def certified_config(family: Any, n_samples: int) -> dict[str, Any]:
+    """The ``config`` a certificate for ``family`` at ``N_p = n_samples`` must record: the
+    family's own ``certificate_config(n_samples)`` where it has one (the arena's: its
+    controller's configuration), else :func:`family_config`."""
+    fn = getattr(family, "certificate_config", None)
+    return fn(n_samples) if callable(fn) else family_config(family, n_samples)
+
+
 def check_family(cert: CalibrationCertificate, family: Any, *, n_samples: int | None = None,
                  horizon: int | None = None, infeasible_cost: float | None = None) -> None:
-    """Refuse ``cert`` unless it was made for ``family`` (name, identity hash, and for a family
-    other than the arena its whole configuration) and, where given, the controller's
+    """Refuse ``cert`` unless it was made for ``family`` (name, identity hash and its whole
+    configuration, :func:`certified_config`) and, where given, the controller's
     ``n_samples``, ``horizon`` and ``infeasible_cost``; the error names the field."""
     name = family_name(family)
     if cert.family != name:
@@ -160,7 +169,7 @@ def check_family(cert: CalibrationCertificate, family: Any, *, n_samples: int | 
         if mine is None:
             continue
         if field_name not in mpc:
-            if field_name == "horizon" and name != ARENA_FAMILY:
+            if field_name == "horizon":
                 raise CertificateMismatchError(
                     "certificate records no horizon, so it cannot be checked against the "
                     f"controller's horizon {mine!r}: give the family a configuration() "
@@ -169,26 +178,24 @@ def check_family(cert: CalibrationCertificate, family: Any, *, n_samples: int | 
         theirs = mpc[field_name]
         if not math.isclose(float(theirs), float(mine), rel_tol=0.0, abs_tol=0.0):
             raise _mismatch(field_name, theirs, mine)
-    if name != ARENA_FAMILY:
-        expected = family_config(family, cert.n_samples)
-        diffs = diff_configs(cert.config, expected)
-        if diffs:
-            raise CertificateMismatchError("certificate was made for another configuration of "
-                                           f"family {name!r}; differing fields: "
-                                           + "; ".join(diffs))
+    diffs = diff_configs(cert.config, certified_config(family, cert.n_samples))
+    if diffs:
+        raise CertificateMismatchError("certificate was made for another configuration of "
+                                       f"family {name!r}; differing fields: "
+                                       + "; ".join(diffs))
 
 
 def check_attachable(cert: CalibrationCertificate, family: Any, *, n_samples: int,
                      horizon: int, infeasible_cost: float | None = None,
                      configuration: dict[str, Any] | None = None) -> None:
-    """What a controller's ``attach(cert, family=...)`` checks after loading: with a family,
-    :func:`check_family` with the controller's ``n_samples`` / ``horizon`` /
-    ``infeasible_cost``; without one, that the certificate is the arena's (or hand-made for
-    the controller); then, if given, the controller's whole ``configuration``."""
+    """What a controller's ``attach(cert, family=...)`` checks after loading: the family given
+    (:func:`check_family` with the controller's ``n_samples`` / ``horizon`` /
+    ``infeasible_cost``), or, given none, that the certificate names no family of its own;
+    then, if given, the controller's whole ``configuration``."""
     if family is not None:
         check_family(cert, family, n_samples=n_samples, horizon=horizon,
                      infeasible_cost=infeasible_cost)
-    elif cert.family != ARENA_FAMILY:
+    elif cert.records_family:
         raise CertificateMismatchError(
             f"certificate was made for family {cert.family!r}: attach it with that family, "
             "attach(certificate, family=...)")

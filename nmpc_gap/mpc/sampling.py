@@ -27,7 +27,7 @@ from __future__ import annotations
 import json
 import os
 import warnings
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -89,6 +89,11 @@ class SamplingMPC:
         certificate made for another problem is refused.
     certificate : CalibrationCertificate or path, optional
         Attached at once (:meth:`attach`).
+    backend : str
+        How a step is computed, one of :attr:`backends` (here ``"numpy"``: vectorised numpy
+        rollouts; a preset such as :class:`~nmpc_gap.PercentileMPC` adds ``"numba"``, a fused
+        compiled step). Not part of the certified configuration: every backend gives the same
+        samples and answer.
 
     Examples
     --------
@@ -135,7 +140,9 @@ class SamplingMPC:
         nan_policy: str = "raise",
         identity: Any = None,
         certificate: Any = None,
+        backend: str = "numpy",
     ) -> None:
+        self.backend = self.check_backend(backend)
         self.horizon = check_positive_int("horizon", horizon)
         self.n_samples = check_positive_int("n_samples", n_samples)
         self.infeasible_cost = check_positive_float("infeasible_cost", infeasible_cost)
@@ -167,6 +174,22 @@ class SamplingMPC:
         if certificate is not None:
             self.attach(certificate)
 
+    backends: ClassVar[tuple[str, ...]] = ("numpy",)
+    """The backends this controller can step with (the first listed is the default)."""
+
+    @classmethod
+    def check_backend(cls, backend: str) -> str:
+        """``backend`` if this controller class can step with it, else a ValueError naming it."""
+        if backend not in (*cls.backends, "auto"):
+            raise ValueError(f"backend must be one of {', '.join(map(repr, cls.backends))} (or "
+                             f"'auto'), got {backend!r}")
+        return cls.backends[0] if backend == "auto" else backend
+
+    @property
+    def backend_in_use(self) -> str:
+        """The backend the next step runs on."""
+        return self.backend
+
     def _check_fallback(self, fallback: Any) -> Any:
         if fallback is None or callable(fallback):
             return None if fallback is None else UserFunction("fallback", fallback)
@@ -181,15 +204,18 @@ class SamplingMPC:
 
     # ------------------------------------------------------------- certificates
     def configuration(self) -> dict[str, Any]:
-        """What a calibration certificate for this controller must have been made for: a plain
-        JSON dict of the sampling settings (under ``"mpc"``), the user's ``identity`` of the
-        problem and the package version."""
+        """What a calibration certificate for this controller must have been made for: the
+        plain JSON dict of :meth:`certified_settings` and the package version."""
+        return {**self.certified_settings(), "package_version": __version__}
+
+    def certified_settings(self) -> dict[str, Any]:
+        """The settings a certificate binds (here the sampling settings under ``"mpc"`` and the
+        user's ``identity`` of the problem; a preset states its own)."""
         return {
             "controller": "SamplingMPC",
             "mpc": {"n_samples": self.n_samples, "horizon": self.horizon,
                     "infeasible_cost": self.infeasible_cost},
             "identity": self.identity,
-            "package_version": __version__,
         }
 
     def config_hash(self) -> str:
@@ -210,7 +236,7 @@ class SamplingMPC:
         cert = CalibrationCertificate.for_attach(certificate, verify_key=verify_key)
         check_attachable(cert, family, n_samples=self.n_samples, horizon=self.horizon,
                          infeasible_cost=self.infeasible_cost,
-                         configuration=None if family is not None else self.configuration())
+                         configuration=None if cert.records_family else self.configuration())
         self.certificate = cert
 
     # ------------------------------------------------------------------ solving

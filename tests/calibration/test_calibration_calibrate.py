@@ -15,7 +15,7 @@ from nmpc_gap.certify.records import CertificateError
 from nmpc_gap.mpc.certificate import CalibrationCertificate, CertificateMismatchError
 
 R = 14
-environments_module = importlib.import_module("nmpc_gap.calibration.environments")
+reference_module = importlib.import_module("nmpc_gap.calibration.arena_reference")
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +118,7 @@ def test_dask_local_cluster_equals_serial(serial_run):
 
 
 def test_failures_are_recorded_and_refused(fast_kwargs, monkeypatch):
-    real = environments_module.reference_optimum
+    real = reference_module.reference_optimum
     calls = {"n": 0}
 
     def flaky(problem, **kw):
@@ -127,7 +127,7 @@ def test_failures_are_recorded_and_refused(fast_kwargs, monkeypatch):
             raise RuntimeError("injected IPOPT crash")
         return real(problem, **kw)
 
-    monkeypatch.setattr(environments_module, "reference_optimum", flaky)
+    monkeypatch.setattr(reference_module, "reference_optimum", flaky)
     cert = calibrate(6, 300, 0.01, seed=1, **fast_kwargs)
     assert cert.failures == 1
     assert cert.failed[0][0] == 2 and "injected IPOPT crash" in cert.failed[0][1]

@@ -94,7 +94,7 @@ def test_dense_check_rejects_bad_reference():
 
 
 def test_nlp_is_built_once_per_structure():
-    nlp.clear_cache()
+    nlp._CACHE.clear()  # the test reads the process-wide cache it empties
     probs = _problems(30)
     by_key: dict[nlp.NLPStructure, list[WaypointProblem]] = {}
     for p in probs:

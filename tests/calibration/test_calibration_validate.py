@@ -55,8 +55,8 @@ def test_validation_environments_are_fresh():
     cal = make_spec(5, 300, **common)
     val = make_spec(5, 300, kind="validation", **common)
     for i in range(5):
-        a = cal.scene_distribution.sample(cal.generator(i, 0))
-        b = val.scene_distribution.sample(val.generator(i, 0))
+        a = cal.family.obj.scene_distribution.sample(cal.generator(i, 0))
+        b = val.family.obj.scene_distribution.sample(val.generator(i, 0))
         assert a != b
     # calibration environment i is SeedSequence(seed).spawn(R)[i]
     ss = np.random.SeedSequence(8).spawn(5)[3]

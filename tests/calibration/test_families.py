@@ -198,7 +198,7 @@ def test_family_arguments_are_checked():
         calibrate(3, 10, family=type("A", (), {"name": "arena", "sample": lambda s, r: 0})())
     with pytest.raises(TypeError, match="sample"):
         calibrate(3, 10, family=type("N", (), {"name": "no-sample"})())
-    with pytest.raises(ValueError, match="arena only"):
+    with pytest.raises(ValueError, match="states is the arena's keyword"):
         calibrate(3, 10, family=Integrator(), states="closed_loop")
     with pytest.raises(TypeError, match="FamilyReferenceSettings"):
         from nmpc_gap.calibration import ReferenceSettings

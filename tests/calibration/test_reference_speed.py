@@ -106,8 +106,9 @@ def test_a_slow_descent_along_a_boundary_is_followed():
     """Validation environment 3043 (seed 0): the optimum lies on a constraint boundary the
     shrinking discs crawl along; the growing discs of the last stage reach v1's value."""
     spec = make_spec(3044, 300, kind="validation")
-    scene = spec.scene_distribution.sample(spec.generator(3043, SCENE_STREAM))
-    prob = WaypointProblem(scene, scene.agent, scene.other_positions, spec.mpc)
+    arena = spec.family.obj
+    scene = arena.scene_distribution.sample(spec.generator(3043, SCENE_STREAM))
+    prob = WaypointProblem(scene, scene.agent, scene.other_positions, arena.config)
     s = ReferenceSettings()
     g = [spec.generator(3043, REFERENCE_STREAM) for _ in range(2)]
     old = v1.reference_optimum(prob, settings=_v1_settings(s), rng=g[0])
@@ -143,9 +144,9 @@ def test_shared_controller_gives_the_fresh_controllers_solution(fast_reference):
     spec = make_spec(3, [200, 300], reference=fast_reference)
     rec = environments.compute_environment(spec, 1)
     again = environments.compute_environment(spec, 1)  # the cached controllers, reused
-    scene = spec.scene_distribution.sample(spec.generator(1, SCENE_STREAM))
+    scene = spec.family.obj.scene_distribution.sample(spec.generator(1, SCENE_STREAM))
     for k, n in enumerate(spec.n_samples):
-        fresh = spec.controller(n).solve(scene.agent, scene, scene.other_positions,
+        fresh = spec.family.obj.controller(n).solve(scene.agent, scene, scene.other_positions,
                                          rng=spec.generator(1, PERCENTILE_STREAM, n))
         assert rec["percentile_cost"][k] == again["percentile_cost"][k] == float(fresh.cost)
         assert rec["percentile_x"][k] == np.asarray(fresh.result.x, dtype=float).tolist()

@@ -10,11 +10,12 @@ from nmpc_gap.arena.unicycle import (
     ROBOT_RADIUS,
     U_HIGH,
     U_LOW,
-    clip_controls,
     lyapunov_control,
     lyapunov_rollout,
+    pose_step,
     unicycle_step,
     wrap_angle,
+    wrap_heading,
 )
 
 TWO_PI = 2 * np.pi
@@ -172,9 +173,18 @@ def test_rollout_defaults_and_bad_arguments():
         lyapunov_rollout(x0, w, linear_gain=-1.0)
 
 
-def test_clip_controls():
-    np.testing.assert_array_equal(clip_controls([[1.0, -10.0], [0.1, 0.5]]),
-                                  [[0.2, -np.pi], [0.1, 0.5]])
+def test_pose_step_is_unicycle_step_on_floats():
+    """The environment's scalar step and the vectorised one: the same formula (to rounding:
+    math.cos and numpy's SIMD cos may differ in the last bit), headings wrapped alike."""
+    rng = np.random.default_rng(3)
+    X = np.column_stack([rng.uniform(-1, 1, 200), rng.uniform(-1, 1, 200),
+                         rng.uniform(0, 2 * np.pi, 200)])
+    U = np.column_stack([rng.uniform(-0.2, 0.2, 200), rng.uniform(-np.pi, np.pi, 200)])
+    vec = unicycle_step(X, U, 0.033)
+    pairs = zip(X.tolist(), U.tolist(), strict=True)
+    scalar = np.array([pose_step(*x, *u, 0.033) for x, u in pairs])
+    np.testing.assert_allclose(scalar, vec, rtol=0, atol=1e-15)
+    assert wrap_heading(-1e-300) == 0.0 and wrap_heading(2 * np.pi) == 0.0
 
 
 @pytest.mark.parametrize("name", ["linear_gain", "angular_gain"])

@@ -17,7 +17,7 @@ from nmpc_gap.envs.arena_queries import (
     agent_collision,
     nearest,
     queries_for,
-    wrap,
+    wrap_heading,
 )
 from nmpc_gap.envs.unicycle_grid import UnicycleGridEnv
 
@@ -93,7 +93,7 @@ def test_wrap_is_wrap_angle():
     rng = np.random.default_rng(3)
     theta = np.concatenate([rng.uniform(-30, 30, 20000), -rng.uniform(0, 1e-15, 100),
                             [0.0, -0.0, TWO_PI, -TWO_PI, 3 * TWO_PI, np.nextafter(TWO_PI, 0)]])
-    got = np.array([wrap(t) for t in theta.tolist()])
+    got = np.array([wrap_heading(t) for t in theta.tolist()])
     want = wrap_angle(theta)
     assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))
 

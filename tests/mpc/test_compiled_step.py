@@ -51,7 +51,7 @@ def states(scene, g: np.random.Generator, k: int):
 def test_compiled_step_equals_the_problem_path(line_of_sight, prediction):
     cfg = MPCConfig(line_of_sight=line_of_sight, others_prediction=prediction)
     mpc = PercentileMPC(cfg)
-    assert mpc._fast_steps()[0] is not None  # the compiled step is the one tested
+    assert mpc.compiled_steps()[0] is not None  # the compiled step is the one tested
     g = np.random.default_rng(7)
     tied = clipped = 0
     seed = 0
@@ -98,9 +98,9 @@ def test_reassigned_config_and_kernel_take_effect():
     mpc.config = MPCConfig(n_samples=80)
     assert mpc.solve(scene.agent, scene, rng=0).result.n_samples == 80
     mpc.kernel = "bogus"
-    with pytest.raises(ValueError, match="kernel must be one of"):
+    with pytest.raises(ValueError, match="(backend|kernel) must be one of"):
         mpc.solve(scene.agent, scene, rng=0)
-    with pytest.raises(ValueError, match="kernel must be one of"):
+    with pytest.raises(ValueError, match="(backend|kernel) must be one of"):
         mpc.solve_batch([scene.agent], scene, rng=0)
 
 
