@@ -110,6 +110,10 @@ class ArenaFamily:
                             f"ShapeSceneDistribution, got {type(self.scene_distribution).__name__}")
         if self.states not in STATES:
             raise ValueError(f"states must be one of {STATES}, got {self.states!r}")
+        if self.states == "start" and self.config.others_prediction == "constant_velocity":
+            raise ValueError("others_prediction='constant_velocity' at states='start' would "
+                             "certify a prediction that is never exercised (the others are at "
+                             "rest at a start pose): calibrate it at states='closed_loop'")
         if not isinstance(self.closed_loop, ClosedLoopSettings):
             raise TypeError(f"closed_loop must be ClosedLoopSettings, got "
                             f"{type(self.closed_loop).__name__}")

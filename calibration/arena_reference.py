@@ -56,9 +56,10 @@ class ArenaReference:
         })
 
     def dense_check(self, problem: WaypointProblem, value: float, *, n_points: int,
-                    rng: np.random.Generator) -> float:
-        """The best ``J`` of ``n_points`` uniform waypoints (:func:`dense_check`)."""
-        return dense_check(problem, value, n_points=n_points, rng=rng).best_value
+                    rng: np.random.Generator) -> tuple[float, np.ndarray | None]:
+        """The best ``J`` of ``n_points`` uniform waypoints and where (:func:`dense_check`)."""
+        dc = dense_check(problem, value, n_points=n_points, rng=rng)
+        return dc.best_value, dc.best_x
 
     def to_dict(self) -> dict[str, Any]:
         return self.settings.to_dict()

@@ -8,10 +8,14 @@ For environment ``i`` of a :class:`~nmpc_gap.calibration.spec.RunSpec`, whatever
 2. the run's reference (:mod:`~nmpc_gap.calibration.references`) computes ``J*`` of each
    distinct problem, on stream ``(i, REFERENCE_STREAM, *suffix)``;
 3. the controller solves it for every ``N_p`` (``family.solve``, stream
-   ``(i, PERCENTILE_STREAM, N_p)``), and the gap is ``J(s*) - min(J*_ref, J(s*)) >= 0``, every
-   value measured with the problem's own ``cost`` (checked: :func:`consistent_cost`);
-4. on the dense-check share, the reference's check (``reference.dense_check``, else the best of
-   uniform samples of the space) on stream ``(i, DENSE_STREAM, *suffix)``.
+   ``(i, PERCENTILE_STREAM, N_p)``), and the gap is ``J(s*) - min(J*_ref, J*_check, J(s*))
+   >= 0``, every value measured with the problem's own ``cost`` (checked:
+   :func:`consistent_cost`);
+4. on the dense-check share, before the gaps, the reference's check (``reference.dense_check``,
+   else the best of uniform samples of the space) on stream ``(i, DENSE_STREAM, *suffix)``:
+   a value it finds below the reference enters the gap (``source = "check"``), and the
+   certificate records how often that happened (a reference beaten too often is refused for
+   use: :meth:`~nmpc_gap.mpc.certificate.CalibrationCertificate.check_usable`).
 
 The result is one JSON-able record per environment (:func:`compute_environment`), with the
 same fields for every family: the gaps, costs and decisions, the reference's figures and the
@@ -55,6 +59,7 @@ def _fields(spec: RunSpec, index: int) -> dict[str, Any]:
                 raise TypeError(f"reference.optimum must return a ReferenceResult, got "
                                 f"{type(ref).__name__}")
             refs[p.suffix] = ref
+    checks = _dense(spec, streams, posed, refs) if spec.dense.checks(index) else None
     rec: dict[str, list[Any]] = {k: [] for k in (
         "percentile_cost", "reference", "gap", "search_value", "best_sample", "source",
         "reference_x", "percentile_x")}
@@ -63,41 +68,51 @@ def _fields(spec: RunSpec, index: int) -> dict[str, Any]:
         ref = refs[p.suffix]
         j_star, x = fam.solve(p, n, streams.generator(PERCENTILE_STREAM, n))
         consistent_cost(p.problem, x, j_star, n)
-        beat = j_star < ref.value
+        best, source, best_x = ref.value, ref.source, ref.x
+        found = None if checks is None else checks[p.suffix]
+        if found is not None and found[0] < best:  # the check's value enters the gap
+            best, source, best_x = found[0], "check", found[1]
         rec["percentile_cost"].append(j_star)
-        rec["reference"].append(min(ref.value, j_star))
-        rec["gap"].append(j_star - min(ref.value, j_star))
+        rec["reference"].append(min(best, j_star))
+        rec["gap"].append(j_star - min(best, j_star))
         rec["search_value"].append(ref.value)
         rec["best_sample"].append(float(ref.figures.get("best_sample", ref.value)))
-        rec["source"].append("percentile" if beat else ref.source)
-        rec["reference_x"].append(_list(x) if beat else _list(ref.x))
+        rec["source"].append("percentile" if j_star < best else source)
+        rec["reference_x"].append(_list(x) if j_star < best else _list(best_x))
         rec["percentile_x"].append(_list(x))
         extras.append({**{k: v for k, v in ref.figures.items() if k != "best_sample"},
                        **fam.describe(p, rec["reference_x"][-1])})
     for key in extras[0] if extras else ():
         rec[key] = [e.get(key) for e in extras]
     out: dict[str, Any] = dict(rec)
-    if spec.dense.checks(index):
-        out["dense"] = _dense(spec, streams, posed, refs)
+    if checks is not None:
+        out["dense"] = [_dense_record(spec, refs[p.suffix].value, checks[p.suffix])
+                        for p in posed]
     return out
 
 
 def _dense(spec: RunSpec, streams: Any, posed: list[Any],
-           refs: dict[tuple[int, ...], ReferenceResult]) -> list[dict[str, Any]]:
-    """The dense check of each distinct problem's reference, listed per ``N_p``."""
+           refs: dict[tuple[int, ...], ReferenceResult]
+           ) -> dict[tuple[int, ...], tuple[float, Any]]:
+    """The check of each distinct problem's reference: ``suffix -> (best value, decision)``."""
     check = getattr(spec.reference, "dense_check", None)
-    done: dict[tuple[int, ...], dict[str, Any]] = {}
+    done: dict[tuple[int, ...], tuple[float, Any]] = {}
     for p in posed:
         if p.suffix in done:
             continue
         value = refs[p.suffix].value
         g = streams.generator(DENSE_STREAM, *p.suffix)
         n = spec.dense.n_points
-        best = (check(p.problem, value, n_points=n, rng=g) if callable(check)
-                else uniform_dense_check(p.problem, value, n_points=n, rng=g))
-        done[p.suffix] = {"n_points": n, "best": finite_or_none(best),
-                          "beaten_by": max(0.0, float(value) - float(best))}
-    return [done[p.suffix] for p in posed]
+        found = (check(p.problem, value, n_points=n, rng=g) if callable(check)
+                 else uniform_dense_check(p.problem, value, n_points=n, rng=g))
+        best, x = found if isinstance(found, tuple) else (found, None)
+        done[p.suffix] = (float(best), x)
+    return done
+
+
+def _dense_record(spec: RunSpec, value: float, found: tuple[float, Any]) -> dict[str, Any]:
+    return {"n_points": spec.dense.n_points, "best": finite_or_none(found[0]),
+            "beaten_by": max(0.0, float(value) - float(found[0]))}
 
 
 def _failure_reason(exc: BaseException) -> str:

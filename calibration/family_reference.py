@@ -280,8 +280,8 @@ class SampledReference:
         return ReferenceResult(value=r.value, x=r.x, source=r.source, figures=_figures(r))
 
     def dense_check(self, problem: Any, value: float, *, n_points: int,
-                    rng: np.random.Generator) -> float:
-        """The best cost of ``n_points`` uniform samples of the space."""
+                    rng: np.random.Generator) -> tuple[float, np.ndarray | None]:
+        """The best cost of ``n_points`` uniform samples of the space, and its decision."""
         return uniform_dense_check(problem, value, n_points=n_points, rng=rng)
 
     def to_dict(self) -> dict[str, Any]:

@@ -206,6 +206,8 @@ class DenseCheck:
     """Their minimum ``J`` (``inf`` if none had ``S`` below the reference)."""
     beaten_by: float
     """``max(0, reference - best_value)``: how much the dense search beat the reference."""
+    best_x: np.ndarray | None = None
+    """A waypoint attaining ``best_value`` (None if none was below the reference)."""
 
 
 # ----------------------------------------------------------------------------- geometry helpers
@@ -569,7 +571,7 @@ def dense_check(
     if not math.isfinite(ref):
         raise ValueError(f"reference must be finite, got {reference!r}")
     g = as_generator(rng)
-    best = math.inf
+    best, best_x = math.inf, None
     done = 0
     while done < n:
         m = min(c, n - done)
@@ -577,7 +579,10 @@ def dense_check(
         S = problem.field(X)
         mask = S < ref
         if mask.any():
-            best = min(best, float(_checked(problem, X[mask]).min()))
+            J = _checked(problem, X[mask])
+            j = int(np.argmin(J))
+            if J[j] < best:
+                best, best_x = float(J[j]), X[mask][j].copy()
         done += m
-    return DenseCheck(n_points=n, best_value=best, beaten_by=max(0.0, ref - best))
+    return DenseCheck(n_points=n, best_value=best, beaten_by=max(0.0, ref - best), best_x=best_x)
 

@@ -61,10 +61,11 @@ class Reference(Protocol):
 
     Optional, used where present: ``to_dict()`` (its settings, recorded in the certificate and
     the checkpoint header), ``method`` and ``label`` (what it does, in words and in a few),
-    ``dense_check(problem, value, *, n_points, rng) -> best value`` (its quality check; default
-    :func:`uniform_dense_check`), ``summarize(ok_records, k) -> dict`` (figures of its own for
-    the certificate's ``reference``, from the per-environment ``figures``) and
-    ``improvement_key`` (the certificate key of the share it improved on its best sample).
+    ``dense_check(problem, value, *, n_points, rng) -> (best value, decision or None)`` (its
+    quality check, whose values also enter the gaps; default :func:`uniform_dense_check`),
+    ``summarize(ok_records, k) -> dict`` (figures of its own for the certificate's
+    ``reference``, from the per-environment ``figures``) and ``improvement_key`` (the
+    certificate key of the share it improved on its best sample).
     """
 
     def optimum(self, problem: Any, rng: np.random.Generator) -> ReferenceResult:
@@ -72,10 +73,11 @@ class Reference(Protocol):
 
 
 def uniform_dense_check(problem: Any, value: float, *, n_points: int,
-                        rng: np.random.Generator, chunk: int = 20_000) -> float:
-    """The best cost of ``n_points`` uniform samples of ``problem.space`` (the check of a
-    reference that has no ``dense_check`` of its own)."""
-    best, done = math.inf, 0
+                        rng: np.random.Generator, chunk: int = 20_000
+                        ) -> tuple[float, np.ndarray | None]:
+    """The best cost of ``n_points`` uniform samples of ``problem.space`` and its decision (the
+    check of a reference that has no ``dense_check`` of its own)."""
+    best, best_x, done = math.inf, None, 0
     while done < n_points:
         m = min(chunk, n_points - done)
         Z = np.asarray(problem.space.sample(m, rng), dtype=float)
@@ -83,6 +85,8 @@ def uniform_dense_check(problem: Any, value: float, *, n_points: int,
         if J.shape != (m,) or not np.isfinite(J).all():
             raise ValueError(f"problem.cost returned shape {J.shape} or non-finite values for "
                              f"{m} decisions in the dense check")
-        best = min(best, float(J.min()))
+        j = int(np.argmin(J))
+        if J[j] < best:
+            best, best_x = float(J[j]), Z[j].copy()
         done += m
-    return best
+    return best, best_x

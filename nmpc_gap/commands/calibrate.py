@@ -239,4 +239,9 @@ def run(args: argparse.Namespace) -> int:
               f"{first.failed[:3]}; the certificates are NOT usable (a bound with missing gaps "
               "is not a certificate)", file=sys.stderr)
         return 1
-    return 0
+    refused = {n: c.reference_check_failure() for n, c in res.certificates.items()}
+    refused = {n: why for n, why in refused.items() if why is not None}
+    for n, why in refused.items():
+        print(f"nmpc-gap calibrate: N_p = {n}: certificate written but NOT usable: {why}",
+              file=sys.stderr)
+    return 1 if refused else 0

@@ -462,12 +462,41 @@ class CalibrationCertificate(SerializableCertificate):
         type(self).validate_dict(self.to_dict())
 
     def check_usable(self) -> None:
-        """Raise unless every environment's gap was computed."""
+        """Raise unless every environment's gap was computed and the reference passed its
+        quality check (:meth:`reference_check_failure`)."""
         if self.failures:
             raise CertificateError(
                 f"certificate has {self.failures} failed environment(s) (first: "
                 f"{self.failed[:3]}); a bound with missing gaps is not a certificate"
             )
+        failure = self.reference_check_failure()
+        if failure is not None:
+            raise CertificateError(failure)
+
+    def reference_check_failure(self) -> str | None:
+        """Why the reference failed its check, or None. The check (``reference["dense_check"]``)
+        searched again, independently, on ``n_checked`` environments; its values entered the
+        gaps, but a reference it beat (by more than ``threshold``) in ``k >= 1`` of them, with
+        the Clopper-Pearson 95 % upper limit of the share ``k / n_checked`` above
+        ``target_fraction``, is shown to miss optima in the environments nobody checked: the
+        bound would be optimistic, so the certificate is refused for use."""
+        dc = self.reference.get("dense_check") if isinstance(self.reference, dict) else None
+        if not isinstance(dc, dict):
+            return None
+        k, n = dc.get("beaten_count"), dc.get("n_checked")
+        upper, target = dc.get("beaten_fraction_upper95"), dc.get("target_fraction")
+        if not (isinstance(k, int) and isinstance(n, int) and k >= 1 and n >= 1
+                and isinstance(upper, (int, float)) and isinstance(target, (int, float))):
+            return None
+        if upper <= target:
+            return None
+        return (f"the reference failed its check: an independent search beat it by more than "
+                f"{dc.get('threshold')} {self.units} in {k} of {n} checked environments "
+                f"({100 * k / n:.3g} %, 95 % upper limit {100 * upper:.3g} % > target "
+                f"{100 * target:.3g} %), so the reference misses optima and the bound would be "
+                "optimistic; recalibrate with a stronger reference (calibrate(..., "
+                "reference=...), --reference, a larger reference budget) or check more "
+                "environments (dense_check=...) to show the share is below the target")
 
     def check_matches(self, config: dict[str, Any]) -> None:
         """Raise :class:`CertificateMismatchError` naming the differing fields."""

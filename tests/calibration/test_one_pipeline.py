@@ -176,3 +176,45 @@ def test_units_and_recalibration_come_from_the_family():
     assert "--family MODULE:ATTRIBUTE" in module._recalibrate_command({**data, "family": "x"})
     assert "--family" not in module._recalibrate_command({**data, "family": "arena"})
     assert module.FAMILY_TERMS["arena"].units == "m"
+
+
+# ----------------------------------------------------------------- honest checks (issue 24)
+def test_constant_velocity_prediction_is_not_certified_at_rest():
+    with pytest.raises(ValueError, match="never exercised"):
+        ArenaFamily(MPCConfig(others_prediction="constant_velocity"))
+    ArenaFamily(MPCConfig(others_prediction="constant_velocity"), states="closed_loop")
+
+
+class HalfReference:
+    """A deliberately weak reference: the default one's value plus half a unit on a third of
+    the problems (those whose goal is positive)."""
+
+    method = "weak on purpose"
+
+    def optimum(self, problem, rng):
+        res = default_reference(problem, rng)
+        weak = 0.5 if problem.params["goal"] > 0 else 0.0
+        return ReferenceResult(res.value + weak, x=None, source="weak",
+                               figures={"best_sample": res.value + weak})
+
+
+def test_the_check_corrects_the_gaps_and_refuses_a_weak_reference():
+    from nmpc_gap.calibration.spec import DenseCheckSettings
+    from nmpc_gap.certify.records import CertificateError
+
+    run = run_calibration(20, 30, 0.2, family=Integrator(), reference=HalfReference(), seed=2,
+                          dense_check=DenseCheckSettings(fraction=1.0, n_points=4000),
+                          progress=False)
+    recs, cert = run.records, run.certificates[30]
+    corrected = [r for r in recs if r["source"][0] == "check"]
+    assert corrected, "the check beat the weak reference somewhere"
+    for r in corrected:  # the check's value, not the weak one, is in the gap
+        assert r["reference"][0] < r["search_value"][0] - 0.4
+        assert r["gap"][0] < 0.5
+    dc = cert.reference["dense_check"]
+    assert dc["beaten_count"] == len(corrected)
+    assert cert.reference_check_failure() is not None
+    with pytest.raises(CertificateError, match="failed its check"):
+        cert.check_usable()
+    with pytest.raises(CertificateError, match="failed its check"):
+        validate(cert, 3, family=Integrator(), progress=False)
