@@ -39,6 +39,8 @@ __all__ = ["STATES", "ArenaFamily", "ClosedLoopSettings", "closed_loop_state"]
 
 STATES = ("start", "closed_loop")
 """Where problems are posed: at the start pose (the paper) or at a drawn closed-loop step."""
+WEIGHTINGS = ("episode", "time")
+"""How closed-loop steps are weighted (:attr:`ClosedLoopSettings.weighting`)."""
 
 
 @dataclass(frozen=True)
@@ -61,11 +63,36 @@ class ClosedLoopSettings:
     others_motion: str = "random_walk"
     """Motion of the uncontrolled robots in the environment (``"random_walk"`` or ``"static"``)."""
 
+    weighting: str = "episode"
+    """Which distribution of closed-loop states is certified. ``"episode"`` (default): one
+    uniformly drawn step of each episode, so every episode weighs the same and a step of a long
+    episode weighs less than one of a short episode (the gap grows with episode length, so this
+    under-weights the hard steps; the certificate says so). ``"time"``: every step of the
+    closed loop weighs the same: ``t ~ U{0, ..., max_steps - 1}`` is kept if the episode lasted
+    longer than ``t`` (probability ``L / max_steps``), else the environment draws a fresh scene
+    and episode (its attempt streams, :meth:`~EnvironmentStreams.retry`), so the problem is a
+    uniformly drawn step of the closed loop over all time (about ``max_steps / E[L]`` episodes
+    per environment)."""
+
+    max_attempts: int = 10_000
+    """``"time"``: episodes tried per environment before it fails."""
+
     def __post_init__(self) -> None:
         check_positive_int("max_steps", self.max_steps)
+        check_positive_int("max_attempts", self.max_attempts)
         if self.others_motion not in ("random_walk", "static"):
             raise ValueError(f"others_motion must be 'random_walk' or 'static', got "
                              f"{self.others_motion!r}")
+        if self.weighting not in WEIGHTINGS:
+            raise ValueError(f"weighting must be one of {WEIGHTINGS}, got {self.weighting!r}")
+
+    def describe(self) -> dict[str, Any]:
+        """What the certificate's ``reference["closed_loop"]`` records (``max_attempts`` only
+        where it matters)."""
+        d = asdict(self)
+        if self.weighting == "episode":
+            d.pop("max_attempts")
+        return d
 
 
 _ENVS: dict[Any, Any] = {}
@@ -82,6 +109,7 @@ class _Context:
     others_velocity: Any
     step: int | None = None
     episode_length: int | None = None
+    attempts: int | None = None
 
 
 @dataclass(frozen=True)
@@ -157,6 +185,9 @@ class ArenaFamily:
         return [self._posed(closed_loop_state(self, streams, scene, n), (n,))
                 for n in n_samples]
 
+    def reference_context(self) -> dict[str, Any] | None:
+        return self.closed_loop.describe() if self.states == "closed_loop" else None
+
     def _posed(self, ctx: _Context, suffix: tuple[int, ...]) -> Posed:
         problem = WaypointProblem(ctx.scene, ctx.state, ctx.others, self.config,
                                   others_velocity=ctx.others_velocity)
@@ -176,9 +207,12 @@ class ArenaFamily:
         of a closed-loop state, the pose."""
         c: _Context = posed.context
         inside = c.scene.in_obstacle(np.asarray(reference_x, dtype=float).reshape(-1, 2))
-        return {"reference_in_obstacle": bool(inside[0]), "step": c.step,
-                "episode_length": c.episode_length,
-                "state": np.asarray(c.state, dtype=float).tolist()}
+        out = {"reference_in_obstacle": bool(inside[0]), "step": c.step,
+               "episode_length": c.episode_length,
+               "state": np.asarray(c.state, dtype=float).tolist()}
+        if self.states == "closed_loop" and self.closed_loop.weighting == "time":
+            out["attempts"] = c.attempts
+        return out
 
     def default_reference(self) -> ArenaReference:
         return ArenaReference(self.reference_settings or ReferenceSettings())
@@ -194,9 +228,6 @@ class ArenaFamily:
     def certificate_fields(self) -> dict[str, Any]:
         """None: an arena certificate has the family fields' defaults."""
         return {}
-
-    def reference_context(self) -> dict[str, Any] | None:
-        return asdict(self.closed_loop) if self.states == "closed_loop" else None
 
     def gap_extras(self, ok: Sequence[dict[str, Any]], k: int) -> dict[str, Any]:
         """References inside obstacles (should be 0) and, in closed loop, the mean step and
@@ -260,13 +291,27 @@ def _acted_states(env: Any, driver: PercentileMPC, env_seed: int, scene: Scene,
 
 def closed_loop_state(family: ArenaFamily, streams: EnvironmentStreams, scene: Scene,
                       n_samples: int) -> _Context:
-    """The state of a uniformly drawn step of the ``N_p = n_samples`` controller's episode."""
-    driver = family.controller(n_samples, rng=streams.generator(EPISODE_STREAM, n_samples))
-    env = episode_env(family, driver)
-    env_seed = int(streams.seed_sequence(EPISODE_STREAM).generate_state(1)[0])
-    history = _acted_states(env, driver, env_seed, scene, family.closed_loop.max_steps)
-    u = float(streams.generator(STEP_STREAM).random())
-    t = min(int(u * len(history)), len(history) - 1)
+    """The state of a drawn step of the ``N_p = n_samples`` controller's episode: uniform over
+    the episode's steps (``weighting="episode"``), or uniform over ``max_steps`` and kept only
+    if the episode lasted that long, else a fresh scene and episode (``"time"``)."""
+    cl = family.closed_loop
+    for attempt in range(cl.max_attempts if cl.weighting == "time" else 1):
+        s = streams.retry(attempt)
+        if attempt:
+            scene = family.scene_distribution.sample(s.generator(SCENE_STREAM))
+        driver = family.controller(n_samples, rng=s.generator(EPISODE_STREAM, n_samples))
+        env = episode_env(family, driver)
+        env_seed = int(s.seed_sequence(EPISODE_STREAM).generate_state(1)[0])
+        history = _acted_states(env, driver, env_seed, scene, cl.max_steps)
+        u = float(s.generator(STEP_STREAM).random())
+        if cl.weighting == "episode":
+            t = min(int(u * len(history)), len(history) - 1)
+            break
+        t = min(int(u * cl.max_steps), cl.max_steps - 1)
+        if t < len(history):
+            break
+    else:
+        raise RuntimeError(f"no time-weighted closed-loop step in {cl.max_attempts} episodes")
     obs, info = history[t]
     return _Context(
         scene=scene,
@@ -276,4 +321,5 @@ def closed_loop_state(family: ArenaFamily, streams: EnvironmentStreams, scene: S
                                             np.zeros((len(obs["others"]), 2))), dtype=float),
         step=t,
         episode_length=len(history),
+        attempts=attempt + 1,
     )

@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["VALIDATION_KEY", "SCENE_STREAM", "REFERENCE_STREAM", "EPISODE_STREAM",
-           "PERCENTILE_STREAM", "DENSE_STREAM", "STEP_STREAM", "EnvironmentStreams"]
+           "PERCENTILE_STREAM", "DENSE_STREAM", "STEP_STREAM", "RETRY_STREAM",
+           "EnvironmentStreams"]
 
 VALIDATION_KEY = 2**31
 """First spawn-key word of validation environments (calibration uses indices < 2**31)."""
@@ -35,6 +36,9 @@ DENSE_STREAM = 4
 """Child stream: the dense check."""
 STEP_STREAM = 5
 """Child stream: the draw of the closed-loop step at which the problem is posed."""
+RETRY_STREAM = 6
+"""Child streams ``(6, a)``: the whole set of streams of a family's attempt ``a >= 1`` at
+posing an environment (e.g. a time-weighted closed-loop step rejected on attempt ``a - 1``)."""
 
 
 @dataclass(frozen=True)
@@ -45,10 +49,19 @@ class EnvironmentStreams:
     seed: int
     root: tuple[int, ...]
     index: int
+    attempt: tuple[int, ...] = ()
+    """``()``, or ``(RETRY_STREAM, a)`` for attempt ``a`` (:meth:`retry`)."""
 
     def seed_sequence(self, *stream: int) -> np.random.SeedSequence:
-        """``SeedSequence(seed, spawn_key=(*root, index, *stream))``."""
-        return np.random.SeedSequence(self.seed, spawn_key=(*self.root, self.index, *stream))
+        """``SeedSequence(seed, spawn_key=(*root, index, *attempt, *stream))``."""
+        return np.random.SeedSequence(self.seed, spawn_key=(*self.root, self.index,
+                                                            *self.attempt, *stream))
+
+    def retry(self, attempt: int) -> EnvironmentStreams:
+        """The streams of attempt ``attempt`` (0: these), disjoint from every other attempt."""
+        if attempt == 0:
+            return self
+        return EnvironmentStreams(self.seed, self.root, self.index, (RETRY_STREAM, int(attempt)))
 
     def generator(self, *stream: int) -> np.random.Generator:
         """A generator on :meth:`seed_sequence`."""

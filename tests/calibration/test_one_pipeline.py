@@ -218,3 +218,22 @@ def test_the_check_corrects_the_gaps_and_refuses_a_weak_reference():
         cert.check_usable()
     with pytest.raises(CertificateError, match="failed its check"):
         validate(cert, 3, family=Integrator(), progress=False)
+
+
+def test_time_weighted_closed_loop_states_are_recorded(fast_kwargs):
+    from nmpc_gap.calibration import ClosedLoopSettings
+
+    cl = ClosedLoopSettings(max_steps=60, weighting="time")
+    run = run_calibration(4, 50, 0.3, states="closed_loop", closed_loop=cl, seed=5,
+                          **fast_kwargs)
+    for r in run.records:
+        assert r["ok"], r["reason"]
+        assert r["attempts"][0] >= 1 and 0 <= r["step"][0] < r["episode_length"][0] <= 60
+    cert = run.certificates[50]
+    assert cert.reference["closed_loop"]["weighting"] == "time"
+    episode = run_calibration(2, 50, 0.3, states="closed_loop", seed=5, **fast_kwargs,
+                              closed_loop=ClosedLoopSettings(max_steps=60))
+    assert episode.certificates[50].reference["closed_loop"]["weighting"] == "episode"
+    assert "attempts" not in episode.records[0]
+    with pytest.raises(ValueError, match="weighting"):
+        ClosedLoopSettings(weighting="steps")

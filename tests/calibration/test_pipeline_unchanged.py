@@ -28,6 +28,25 @@ from nmpc_gap._version import __version__
 
 RTOL, ATOL = 1e-9, 1e-12
 FIXTURE = json.loads(ref.FIXTURE.read_text())
+ADDED = {"reference.closed_loop": {"weighting": "episode"}}
+"""Fields added on purpose after the recording (path in the content -> the added items, which
+must be exactly these): the closed-loop certificate now states how steps are weighted."""
+
+
+def _without_added(content: dict) -> dict:
+    out = json.loads(json.dumps(content))
+    for path, items in ADDED.items():
+        node = out
+        *parents, last = path.split(".")
+        for key in parents:
+            node = node.get(key, {})
+        target = node.get(last)
+        if isinstance(target, dict) and all(k in target for k in items):
+            assert {k: target[k] for k in items} == items, path
+            for k in items:
+                target.pop(k)
+            out.pop("digest", None)  # the digest covers the added fields
+    return out
 
 
 def _compare(recorded: Any, actual: Any, path: str, exact: list[bool]) -> None:
@@ -59,13 +78,19 @@ def test_pipeline_gives_the_recorded_numbers(case):
     old_version = None
     for n, cert in recorded["certificates"].items():
         old_version = cert["content"]["package_version"]
-        content = json.loads(json.dumps(actual["certificates"][n]["content"]).replace(
-            json.dumps(__version__), json.dumps(old_version)))
-        _compare(cert["content"], content, f"{case}.certificate[{n}]", exact)
+        content = _without_added(json.loads(json.dumps(
+            actual["certificates"][n]["content"]).replace(json.dumps(__version__),
+                                                          json.dumps(old_version))))
+        recorded_content = dict(cert["content"])
+        if "digest" not in content:
+            recorded_content.pop("digest")
+        _compare(recorded_content, content, f"{case}.certificate[{n}]", exact)
     _compare(recorded["records"], actual["records"], f"{case}.records", exact)
     if "validation" in recorded:
         _compare(recorded["validation"], actual["validation"], f"{case}.validation", exact)
-    if exact[0] and old_version == __version__:  # same machine, same version: the same bytes
+    added = any(_without_added(actual["certificates"][n]["content"]) !=
+                actual["certificates"][n]["content"] for n in recorded["certificates"])
+    if exact[0] and old_version == __version__ and not added:  # same machine: the same bytes
         for n, cert in recorded["certificates"].items():
             assert actual["certificates"][n]["digest"] == cert["digest"], n
     assert np.isfinite([g for row in actual["records"]["gap"] for g in row]).all()
