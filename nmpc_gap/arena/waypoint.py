@@ -77,6 +77,8 @@ __all__ = [
     "numba_kernels",
 ]
 
+ACTION_DTYPE = np.float32
+"""dtype of :meth:`PercentileMPC.act`'s controls: ``nmpc_gap/UnicycleGrid-v0``'s action space."""
 
 
 @dataclass
@@ -269,14 +271,17 @@ class PercentileMPC:
         general scene's masks are only a rasterisation (pass ``info``). Without
         ``info["others_velocity"]`` the others are predicted at rest. A vector env's batched
         observation (``agent`` of shape (B, 3)) with its ``info`` gives a (B, 2) batch of
-        controls, one robot after the other.
+        controls, one robot after the other. The controls have the action space's dtype
+        (float32), so ``env.action_space.contains(mpc.act(obs))`` holds.
         """
         size = observation_batch_size(observation)
         if size is None:
             scene, state, others, vel = self._plan_inputs(observation, info)
-            return self.solve(state, scene, others, others_velocity=vel).control
-        scenes, states, others, vels = batch_inputs(observation, info, size)
-        return self._step_batch(states, scenes, others, vels, self._rng)[0]
+            control = self.solve(state, scene, others, others_velocity=vel).control
+        else:
+            scenes, states, others, vels = batch_inputs(observation, info, size)
+            control = self._step_batch(states, scenes, others, vels, self._rng)[0]
+        return np.asarray(control, dtype=ACTION_DTYPE)
 
     def _plan_inputs(self, observation: dict[str, Any], info: dict[str, Any] | None
                      ) -> tuple[Scene, Any, Any, Any]:

@@ -261,7 +261,7 @@ def test_act_from_the_observation_alone_rebuilds_the_scene():
         assert scene_from_observation(observation_of(scene)) is rebuilt  # cached per layout
         u = PercentileMPC(rng=seed).act(obs)
         ref = PercentileMPC(rng=seed).solve(obs["agent"], scene, obs["others"]).control
-        np.testing.assert_array_equal(u, ref)
+        np.testing.assert_array_equal(u, ref.astype(np.float32))
         assert PercentileMPC(rng=seed).act(obs, None).shape == (2,)
 
 
@@ -300,13 +300,34 @@ def test_act_on_a_sync_vector_env_uses_each_robots_exact_state():
             ref = [one.solve(info["agent_state"][i], info["scene"][i], info["others_state"][i],
                              others_velocity=info["others_velocity"][i]).control
                    for i in range(3)]
-            np.testing.assert_array_equal(u, np.array(ref))
+            np.testing.assert_array_equal(u, np.array(ref, dtype=np.float32))
             # from the observations alone: the scenes rebuilt from the masks, float32 poses
             v = PercentileMPC(rng=1).act(obs)
             one = PercentileMPC(rng=1)
             ref = [one.solve(obs["agent"][i], info["scene"][i], obs["others"][i]).control
                    for i in range(3)]
-            np.testing.assert_array_equal(v, np.array(ref))
-            obs, _, _, _, info = envs.step(u.astype(np.float32))
+            np.testing.assert_array_equal(v, np.array(ref, dtype=np.float32))
+            assert all(envs.single_action_space.contains(row) for row in u)
+            obs, _, _, _, info = envs.step(u)
     finally:
         envs.close()
+
+
+def test_act_returns_the_action_spaces_dtype():
+    """Issue 27, finding 5: ``act`` gave float64, so ``action_space.contains`` was False."""
+    gym = pytest.importorskip("gymnasium")
+    import nmpc_gap.envs  # noqa: F401  (registers the environment)
+
+    env = gym.make("nmpc_gap/UnicycleGrid-v0")
+    try:
+        obs, info = env.reset(seed=2)
+        mpc = PercentileMPC(rng=0)
+        for _ in range(5):
+            u = mpc.act(obs, info)
+            assert u.dtype == env.action_space.dtype and env.action_space.contains(u)
+            obs, _, terminated, truncated, info = env.step(u)
+            if terminated or truncated:
+                break
+        assert env.action_space.contains(mpc.act(obs))  # from the observation alone too
+    finally:
+        env.close()
