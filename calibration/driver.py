@@ -16,6 +16,7 @@ from __future__ import annotations
 import functools
 import math
 import os
+import sys
 import time
 import warnings
 from collections.abc import Callable, Sequence
@@ -45,6 +46,7 @@ from nmpc_gap.calibration.run import CalibrationRun
 from nmpc_gap.calibration.spec import RunSpec, make_spec
 from nmpc_gap.certify._validation import check_positive_int, check_probability
 from nmpc_gap.mpc.certificate import CalibrationCertificate
+from nmpc_gap.reporting import RunEstimate
 from nmpc_gap.reporting import progress as progress_bar
 
 __all__ = ["execute", "run_calibration", "calibrate", "default_batch_size"]
@@ -126,6 +128,7 @@ def execute(
     results = dict(done)
     n_failed = sum(not r.get("ok") for r in done.values())
     bar: Any = None
+    estimate: RunEstimate | None = None
 
     def on_result(records: list[dict[str, Any]]) -> None:
         nonlocal n_failed
@@ -135,17 +138,24 @@ def execute(
             results[int(r["index"])] = r
             n_failed += not r.get("ok")
         bar.update(len(records))
+        if estimate is not None:
+            estimate.update([r.get("seconds") for r in records])
         if n_failed:
             bar.set_postfix(failed=n_failed)
 
     def run_some(pending: list[list[int]]) -> str:
-        nonlocal bar
+        nonlocal bar, estimate
         # the executor first: a forked pool must not inherit the progress bar's thread
         with open_executor(workers, n_batches=len(pending)) as (ex, description):
             bar = progress_bar(desc=desc, enabled=progress, total=spec.n_environments,
                                unit="env", initial=len(results), leave=True)
             try:
                 n_pool = pool_size(workers, len(pending)) if n_workers > 1 else 0
+                if progress:  # the time per environment and the run's estimate (stderr)
+                    estimate = RunEstimate(desc, spec.n_environments, len(results),
+                                           parallel=n_pool or n_workers,
+                                           write=functools.partial(bar.write, file=sys.stderr))
+                    estimate.start(len(pending), bs)
                 run_batches(run_environments, (spec,), pending, ex, on_result,
                             max_pending=4 * n_pool if n_pool else None)
             finally:

@@ -75,13 +75,15 @@ def plot_gap_distribution(
     xscale: str = "log",
     color: str = "tab:blue",
     title: str | None = None,
+    units: str = "m",
 ) -> Any:
     """Histogram of ``gaps`` with the certified ``bound`` and the empirical cutoff as lines.
 
     Parameters
     ----------
     gaps : array_like
-        Optimality gaps (metres of path); NaNs (failed environments) are dropped.
+        Optimality gaps (in ``units``: metres of path for the arena); NaNs (failed
+        environments) are dropped.
     bound : float
         The certified bound ``Gamma*_R`` (Theorem 3), drawn as a solid line.
     cutoff : float, optional
@@ -99,6 +101,8 @@ def plot_gap_distribution(
         ``"log"`` (default) shows the bulk of small gaps, the bound and rare large gaps (an
         infeasible percentile solution has a gap near the infeasible cost 100) on one axis;
         gaps equal to 0 cannot be placed on it and are counted in the legend instead.
+    units : str
+        Units of the gaps in the labels (a certificate's ``units``: ``"m"`` for the arena).
 
     Returns
     -------
@@ -132,11 +136,11 @@ def plot_gap_distribution(
     ax.set_ylim(bottom, bottom * (top / bottom) ** (1.0 / (1.0 - _HEADROOM)))
     ax.set_yscale("log")
     count_axis(ax.yaxis)
-    ax.axvline(bound, color="tab:red", lw=2, label=f"certified bound {bound:.4f} m")
+    ax.axvline(bound, color="tab:red", lw=2, label=f"certified bound {bound:.4g} {units}")
     if cutoff is not None:
         ax.axvline(cutoff, color="k", ls="--", lw=1.5,
-                   label=f"{quantile_label(epsilon)} {cutoff:.4f} m")
-    ax.set_xlabel("optimality gap J(s*) - J* (m)")
+                   label=f"{quantile_label(epsilon)} {cutoff:.4g} {units}")
+    ax.set_xlabel(f"optimality gap J(s*) - J* [{units}]")
     ax.set_ylabel("environments")
     ax.set_title(title or (f"N_p = {n_samples}" if n_samples is not None else "gap distribution"),
                  fontsize="medium")
@@ -185,7 +189,7 @@ def plot_validation(results: Any, *, fig: Any = None) -> Any:
         top, bottom = fig.add_subplot(grid[0, j]), fig.add_subplot(grid[1, j])
         cover = "covers" if r.bound_covers_cutoff else "does NOT cover"
         plot_gap_distribution(r.gaps, r.bound, cutoff=r.cutoff, epsilon=r.epsilon,
-                              n_samples=r.n_samples, ax=top,
+                              n_samples=r.n_samples, ax=top, units=r.units,
                               title=f"N_p = {r.n_samples}: {r.n_environments} validation "
                                     f"environments\nthe bound {cover} the cutoff")
         _coverage_panel(bottom, r)
@@ -208,7 +212,7 @@ def plot_calibration(run: Any, *, axes: Sequence[Any] | None = None) -> Any:
     for k, (ax, n) in enumerate(zip(axes, nps, strict=False)):
         cert = run.certificates[n]
         plot_gap_distribution(gaps[k], cert.bound, epsilon=cert.epsilon, n_samples=n, ax=ax,
-                              color="tab:green",
+                              color="tab:green", units=cert.units,
                               title=f"N_p = {n}: R = {cert.n_environments} calibration "
                                     "environments")
     return fig

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from nmpc_gap.calibration.aggregate import QUANTILE_METHOD, gap_quantile
+from nmpc_gap.calibration.aggregate import DENSE_THRESHOLD, QUANTILE_METHOD, gap_quantile
 from nmpc_gap.calibration.plots import count_axis, new_figure, quantile_label
 from nmpc_gap.certify.repeated import RepeatedGapCertificate
 
@@ -52,9 +52,15 @@ def _table(ax: Any, rows: list[list[str]], columns: list[str], title: str,
     ax.set_title(title, fontsize="medium", loc="left")
 
 
+def _units(run: Any) -> str:
+    """The units of the run's gaps (its certificates' ``units``: ``"m"`` for the arena)."""
+    return next(iter(run.certificates.values())).units
+
+
 def _certificate_rows(run: Any) -> tuple[list[list[str]], list[str]]:
-    columns = ["N_p", "bound [m]", "P >= 1 - eps", "confidence", "R (failed)", "mean [m]",
-               "median [m]", "q99 [m]", "max [m]", "gaps = 0"]
+    u = _units(run)
+    columns = ["N_p", f"bound [{u}]", "P >= 1 - eps", "confidence", "R (failed)", f"mean [{u}]",
+               f"median [{u}]", f"q99 [{u}]", f"max [{u}]", "gaps = 0"]
     rows = []
     for n in run.spec.n_samples:
         c = run.certificates[n]
@@ -70,6 +76,8 @@ def _certificate_rows(run: Any) -> tuple[list[list[str]], list[str]]:
 def _reference_rows(run: Any) -> tuple[list[list[str]], list[str]]:
     columns = ["", *(f"N_p = {n}" for n in run.spec.n_samples)]
     refs = [run.certificates[n].reference for n in run.spec.n_samples]
+    u = _units(run)
+    threshold = f"{DENSE_THRESHOLD:g} {u}" + (" (0.1 mm)" if u == "m" else "")
 
     def row(name: str, fmt: Any) -> list[str]:
         cells = []
@@ -92,7 +100,7 @@ def _reference_rows(run: Any) -> tuple[list[list[str]], list[str]]:
     solver = [
         row("IPOPT runs / not converged",
             lambda r: f"{r['ipopt']['solves']} / {r['ipopt']['failures']}"),
-        row("  not converged, within 0.1 mm of J*",
+        row(f"  not converged, within {threshold} of J*",
             lambda r: str(r["ipopt"]["failures_ending_within_0.1mm_of_reference"])),
         row("IPOPT beat best sample",
             lambda r: f"{100 * r['ipopt']['beat_best_sample_fraction']:.1f} %"),
@@ -102,10 +110,10 @@ def _reference_rows(run: Any) -> tuple[list[list[str]], list[str]]:
     ]
     rows = [
         row("search beat best uniform sample", lambda r: f"{100 * r['improved_fraction']:.1f} %"),
-        row("improvement mean / max [m]",
+        row(f"improvement mean / max [{u}]",
             lambda r: f"{r['improvement_mean']:.2g} / {r['improvement_max']:.2g}"),
         *solver,
-        row("dense check beat J* by > 0.1 mm", dense),
+        row(f"dense check beat J* by > {threshold}", dense),
         row("  its 95 % upper limit (target < 1 %)", dense_upper),
         row("percentile solution beat search",
             lambda r: str(r["percentile_beat_search"]["count"])),
@@ -117,6 +125,7 @@ def _reference_rows(run: Any) -> tuple[list[list[str]], list[str]]:
 
 def _gaps_panel(ax: Any, run: Any) -> None:
     gaps = run.gaps()
+    u = _units(run)
     finite = gaps[np.isfinite(gaps)]
     pos = finite[finite > 0]
     bounds = [run.certificates[n].bound for n in run.spec.n_samples]
@@ -132,83 +141,121 @@ def _gaps_panel(ax: Any, run: Any) -> None:
                                label=f"N_p = {n}: {g.size} gaps ({int(np.sum(g == 0))} = 0 "
                                      "not shown)")
         top = max(top, float(np.max(counts)) if counts.size else 1.0)
-        ax.axvline(c.bound, color=colour, lw=2.0, label=f"N_p = {n}: bound {c.bound:.4g} m")
+        ax.axvline(c.bound, color=colour, lw=2.0, label=f"N_p = {n}: bound {c.bound:.4g} {u}")
         if g.size:
             q = float(gap_quantile(g, 1.0 - c.epsilon))
             ax.axvline(q, color=colour, lw=1.2, ls="--",
                        label=f"N_p = {n}: {quantile_label(c.epsilon).replace('empirical ', '')}"
-                             f" {q:.4g} m")
+                             f" {q:.4g} {u}")
     ax.set_xscale("log")
     ax.set_ylim(0.7, 0.7 * (top / 0.7) ** 1.9)  # headroom for the legend
     ax.set_yscale("log")
     count_axis(ax.yaxis)
-    ax.set_xlabel("optimality gap J(s*) - J* [m]")
+    ax.set_xlabel(f"optimality gap J(s*) - J* [{u}]")
     ax.set_ylabel("environments")
     ax.set_title("gaps, certified bounds (solid) and empirical quantiles (dashed)",
                  fontsize="medium")
     ax.legend(fontsize="x-small", loc="upper left", framealpha=0.9)
 
 
-def _rank_panel(ax: Any, run: Any, max_rank: int) -> None:
-    gaps = run.gaps()
-    eps = run.epsilon
-    conf_ax = ax.twinx()
-    for k, n in enumerate(run.spec.n_samples):
-        ranks, bounds, conf = bounds_by_rank(gaps[k], eps, max_rank)
-        if ranks.size == 0:
-            continue
-        ax.plot(ranks, bounds, "o-", ms=4, color=_COLORS[k % len(_COLORS)],
-                label=f"N_p = {n}: k-th largest gap")
-    if ranks.size:
-        conf_ax.step(ranks, conf, where="mid", color="black", ls=":", lw=1.5)
-        ax.plot([], [], color="black", ls=":", lw=1.5,
-                label=f"confidence of rank k (R = {len(gaps[0][np.isfinite(gaps[0])])})")
-    for level in (0.99, 0.95, 0.9):
-        conf_ax.axhline(level, color="#999999", lw=0.8)
-        conf_ax.text(ranks[-1] if ranks.size else 1, level, f" {level:g}", fontsize=7,
-                     va="bottom", ha="right", color="#666666")
+def _rank_panel(cell: Any, run: Any, max_rank: int) -> None:
+    """Two panels on one rank axis: the bound (the k-th largest gap, log scale) above, the
+    confidence it certifies with (``P[Bin(R, eps) >= k]``) below -- one quantity per y axis."""
     from matplotlib.ticker import MaxNLocator
 
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    fig = cell.get_gridspec().figure
+    top_cell, bottom_cell = cell.subgridspec(2, 1, height_ratios=(1.7, 1.0), hspace=0.0)
+    ax = fig.add_subplot(top_cell)
+    conf_ax = fig.add_subplot(bottom_cell, sharex=ax)
+    gaps = run.gaps()
+    eps = run.epsilon
+    ranks = np.arange(0)
+    for k, n in enumerate(run.spec.n_samples):
+        r, bounds, conf = bounds_by_rank(gaps[k], eps, max_rank)
+        if r.size == 0:
+            continue
+        ranks = r
+        ax.plot(r, bounds, "o-", ms=4, color=_COLORS[k % len(_COLORS)],
+                label=f"N_p = {n}: k-th largest gap")
+    if ranks.size:
+        _, _, conf = bounds_by_rank(gaps[0], eps, max_rank)
+        conf_ax.step(ranks, conf, where="mid", color="black", lw=1.5,
+                     label=f"R = {len(gaps[0][np.isfinite(gaps[0])])}")
+    conf_ax.axhline(0.99, color="#999999", lw=0.8, ls="--", label="confidence 0.99")
+    conf_ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     conf_ax.set_ylim(0.0, 1.05)
-    conf_ax.set_ylabel("confidence P[Bin(R, eps) >= k]")
+    conf_ax.set_ylabel("confidence\nP[Bin(R, eps) >= k]", fontsize="small")
+    conf_ax.set_xlabel("rank k (1 = the largest gap, Theorem 3's certificate)")
+    ax.tick_params(labelbottom=False)
     ax.set_yscale("log")
-    ax.set_xlabel("rank k (1 = the largest gap, the paper's certificate)")
-    ax.set_ylabel("bound: k-th largest gap [m]")
+    ax.set_ylabel(f"bound: k-th largest gap [{_units(run)}]")
     ax.set_title(f"bound vs rank k: P[gap <= bound] >= {1 - eps:.3g}", fontsize="medium")
-    ax.legend(fontsize="x-small", loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2,
-              frameon=False)
+    ax.legend(fontsize="x-small", loc="upper right", framealpha=0.9)
+    conf_ax.legend(fontsize="x-small", loc="center right", framealpha=0.9)
 
 
-def _timing_panel(ax: Any, run: Any) -> None:
+def _timing_panel(cell: Any, run: Any) -> None:
+    """The run's timing figures (text, left) beside the histogram of the per-environment times
+    (right): they cannot overlap."""
+    from matplotlib.ticker import MaxNLocator
+
+    fig = cell.get_gridspec().figure
+    text_cell, hist_cell = cell.subgridspec(1, 2, width_ratios=(1.0, 1.5), wspace=0.05)
+    tax, ax = fig.add_subplot(text_cell), fig.add_subplot(hist_cell)
     seconds = np.array([r.get("seconds", np.nan) for r in run.records], dtype=float)
     seconds = seconds[np.isfinite(seconds)]
     t = run.timing
     top = 1.0
     if seconds.size:
         lo, hi = max(float(seconds.min()), 1e-4), max(float(seconds.max()), 2e-4)
-        counts, _, _ = ax.hist(seconds, bins=np.geomspace(lo / 1.05, hi * 1.05, 30),
-                               color="tab:gray", alpha=0.8)
+        log = hi / lo > 10.0  # a linear axis below a decade: no crowded minor-tick labels
+        bins = np.geomspace(lo / 1.05, hi * 1.05, 30) if log else np.linspace(0.0, hi * 1.05, 30)
+        counts, _, _ = ax.hist(seconds, bins=bins, color="tab:gray", alpha=0.8)
         top = max(top, float(counts.max()))
-        ax.set_xscale("log")
-    ax.set_ylim(0.7, 0.7 * (top / 0.7) ** 1.8)  # headroom for the text
-    ax.set_yscale("log")
-    count_axis(ax.yaxis)
-    ax.set_xlabel("seconds per environment (the first includes start-up)")
+        if log:
+            ax.set_xscale("log")
+            count_axis(ax.xaxis)
+        else:
+            ax.xaxis.set_major_locator(MaxNLocator(5))
+    ax.set_ylim(0.0, top * 1.1)
+    ax.yaxis.set_major_locator(MaxNLocator(5, integer=True))
+    ax.set_xlabel("seconds per environment")
     ax.set_ylabel("environments")
+    ax.set_title("time per environment", fontsize="small")
     load = t.get("load_average")
     lines = [
-        f"wall {t.get('wall_seconds', float('nan')):.1f} s on {t.get('executor', '?')}",
-        f"CPU {t.get('cpu_seconds_total', float('nan')):.1f} s in total, "
+        f"wall {t.get('wall_seconds', float('nan')):.1f} s",
+        f"on {t.get('executor', '?')}",
+        f"CPU {t.get('cpu_seconds_total', float('nan')):.1f} s in total",
         f"{t.get('seconds_per_environment') or float('nan'):.3f} s per environment",
+        "(the first includes start-up)",
         f"{t.get('environments_computed', '?')} computed, "
-        f"{t.get('environments_resumed', 0)} resumed from the checkpoint",
+        f"{t.get('environments_resumed', 0)} resumed",
     ]
     if load:
         lines.append("load average " + " / ".join(f"{v:.2f}" for v in load))
-    ax.text(0.98, 0.97, "\n".join(lines), transform=ax.transAxes, ha="right", va="top",
-            fontsize=7.5, bbox={"facecolor": "white", "alpha": 0.9, "edgecolor": "#b0b0b0"})
-    ax.set_title("timing", fontsize="medium")
+    tax.set_axis_off()
+    tax.text(0.0, 1.0, "\n".join(lines), transform=tax.transAxes, ha="left", va="top",
+             fontsize=7.5, wrap=True)
+    tax.set_title("timing", fontsize="medium", loc="left")
+
+
+def _reference_label(run: Any) -> str:
+    """What the reference was, honestly: its samples, and in how many environments the
+    refinement (IPOPT for the arena, the scipy polish for a family) actually ran."""
+    spec = run.spec
+    settings = spec.reference.to_dict() if hasattr(spec.reference, "to_dict") else {}
+    if not settings:
+        return ""
+    ok = [r for r in run.records if r.get("ok")]
+    if spec.family is None:
+        ran = sum(1 for r in ok if any(len(s) for s in r.get("ipopt_status", [])))
+        how = "IPOPT"
+    else:
+        ran = sum(1 for r in ok if any(len(s) for s in r.get("polish_success", [])))
+        how = "scipy polish"
+    return (f", reference: {settings.get('n_samples')} samples + local search, {how} in "
+            f"{ran} of {len(ok)} environments")
 
 
 def plot_calibration_summary(run: Any, *, fig: Any = None, max_rank: int = 20) -> Any:
@@ -228,17 +275,14 @@ def plot_calibration_summary(run: Any, *, fig: Any = None, max_rank: int = 20) -
            title=f"certificates (Theorem 3: the largest of R gaps; quantiles numpy "
                  f"'{QUANTILE_METHOD}')")
     _gaps_panel(fig.add_subplot(grid[1, 0]), run)
-    _rank_panel(fig.add_subplot(grid[1, 1]), run, max_rank)
+    _rank_panel(grid[1, 1], run, max_rank)
     rows, columns = _reference_rows(run)
     ref_ax = fig.add_subplot(grid[2, 0])
     _table(ref_ax, rows, columns, title="reference optimum J*: quality", fontsize=7.5,
            first=0.5)
-    _timing_panel(fig.add_subplot(grid[2, 1]), run)
-    settings = spec.reference.to_dict() if hasattr(spec.reference, "to_dict") else {}
+    _timing_panel(grid[2, 1], run)
     fig.suptitle(
         f"Calibration summary: R = {spec.n_environments} environments, epsilon = {run.epsilon:g}, "
-        f"seed {spec.seed}, states '{spec.states}'"
-        + (f", reference of {settings.get('n_samples')} samples + "
-           f"{'scipy polish' if spec.family is not None else 'IPOPT'}" if settings else ""),
+        f"seed {spec.seed}, states '{spec.states}'\n" + _reference_label(run).lstrip(", "),
         fontsize="large")
     return fig

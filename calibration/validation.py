@@ -102,6 +102,8 @@ class ValidationResult:
     certificate_hash: str
     reference: dict[str, Any] = field(default_factory=dict)
     timing: dict[str, Any] = field(default_factory=dict)
+    units: str = "m"
+    """Units of the gaps and the bound (the certificate's ``units``)."""
 
     @property
     def bound_covers_cutoff(self) -> bool:
@@ -120,6 +122,7 @@ class ValidationResult:
             "kind": "nmpc_gap.ValidationResult",
             "schema_version": 1,
             "n_samples": self.n_samples,
+            "units": self.units,
             "bound": self.bound,
             "epsilon": self.epsilon,
             "confidence": self.confidence,
@@ -148,8 +151,8 @@ class ValidationResult:
         """A few readable lines."""
         lo, hi = self.interval
         return (
-            f"N_p = {self.n_samples}: certified bound {self.bound:.4g} m vs empirical "
-            f"{100 * (1 - self.epsilon):.3g} % cutoff {self.cutoff:.4g} m "
+            f"N_p = {self.n_samples}: certified bound {self.bound:.4g} {self.units} vs "
+            f"empirical {100 * (1 - self.epsilon):.3g} % cutoff {self.cutoff:.4g} {self.units} "
             f"({'covered' if self.bound_covers_cutoff else 'NOT covered'})\n"
             f"  P[gap <= bound] = {self.fraction_under:.5f}, {100 * self.interval_level:.3g} % "
             f"Clopper-Pearson [{lo:.5f}, {hi:.5f}] vs 1 - epsilon = {1 - self.epsilon:.4g} "
@@ -260,6 +263,7 @@ def _result(cert: CalibrationCertificate, k: int, spec: RunSpec,
         certificate_hash=cert.config_hash,
         reference=reference_figures(records, k, spec),
         timing=dict(timing),
+        units=cert.units,
     )
 
 

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import sys
 import time
 from collections.abc import Iterator
@@ -38,7 +39,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from nmpc_gap.commands.checks import add_problem_arg
-from nmpc_gap.commands.family_arg import add_family_arg, family_from_args, reference_from_args
+from nmpc_gap.commands.family_arg import (
+    add_family_arg,
+    family_from_args,
+    family_units_of,
+    reference_from_args,
+)
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from nmpc_gap.calibration.ranks import RankChoice
@@ -63,6 +69,14 @@ def add_execution_args(p: argparse.ArgumentParser) -> None:
 SCHEDULER_TIMEOUT = 8.0
 """Seconds ``--scheduler ADDRESS`` waits for a Dask scheduler to answer (the command then
 reports within 10 s)."""
+
+
+def dense_threshold(units: str) -> str:
+    """The dense check's threshold (:data:`~nmpc_gap.calibration.aggregate.DENSE_THRESHOLD`)
+    in the run's units, e.g. ``"0.0001 m (0.1 mm)"`` for the arena, ``"0.0001 cost"``."""
+    from nmpc_gap.calibration.aggregate import DENSE_THRESHOLD
+
+    return f"{DENSE_THRESHOLD:g} {units}" + (" (0.1 mm)" if units == "m" else "")
 
 
 def check_execution_args(args: argparse.Namespace) -> None:
@@ -197,6 +211,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     choice = check_arguments(args)
     family = family_from_args(args)
+    units = family_units_of(family)
+    if family is not None and choice.how == "paper":  # the paper's rank 1 is the arena's
+        choice = dataclasses.replace(choice, how="the largest gap")
     from nmpc_gap.calibration.driver import run_calibration
     from nmpc_gap.mpc.signing import load_signing_key, sign_digest
 
@@ -243,8 +260,8 @@ def run(args: argparse.Namespace) -> int:
         dc = cert.reference.get("dense_check", {})
         if dc.get("n_checked"):
             print(f"  reference check: a {dc['n_points']}-point dense search beat the reference "
-                  f"by > 0.1 mm in {dc['beaten_count']}/{dc['n_checked']} environments "
-                  f"(max {dc['max_beaten_by']:.2g} m)")
+                  f"by > {dense_threshold(units)} in {dc['beaten_count']}/{dc['n_checked']} "
+                  f"environments (max {dc['max_beaten_by']:.2g} {units})")
         print(f"  -> {paths[f'certificate_np{n}']}")
     print(f"gaps: {paths['gaps']}  plot: {paths.get('plot')}  ({wall:.1f} s, "
           f"{res.timing['executor']})")

@@ -26,6 +26,47 @@ from typing import Any
 from nmpc_gap.commands.calibrate import add_execution_args, execution_workers
 from nmpc_gap.commands.family_arg import add_family_arg, family_from_args
 
+PAPER_ENVIRONMENTS = 50_000
+"""The paper's validation size (Fig. 4), ``validate``'s default for the arena."""
+FAMILY_ENVIRONMENTS = 1000
+"""``validate``'s default for a ``--family``: minutes, not hours (a family's reference costs
+~0.1-1 s per environment). With no gap above the bound the 95 % Clopper-Pearson interval of
+``P[gap <= bound]`` then reaches down to 0.9963 > 0.99, so a wrong bound at epsilon = 0.01 can
+already show."""
+
+
+def environments(args: argparse.Namespace, family: Any) -> int:
+    """``--environments``, or the default for the arena / a family (checked, naming the flag)."""
+    from nmpc_gap.certify._validation import check_positive_int
+
+    if args.environments is not None:
+        return check_positive_int("--environments", args.environments)
+    return PAPER_ENVIRONMENTS if family is None else FAMILY_ENVIRONMENTS
+
+
+def paper_scale_hint(args: argparse.Namespace, n: int) -> str:
+    """One line: the command of the paper-scale validation, with an estimate of its time from
+    the first certificate's calibration timing (which includes the dense check: an upper
+    figure)."""
+    import json
+
+    from nmpc_gap.reporting import duration
+
+    per = None
+    try:
+        timing = json.loads(Path(args.certificates[0]).read_text()).get("timing", {})
+        per = float(timing.get("seconds_per_environment") or "nan")
+        workers = int(str(timing.get("executor", "")).partition("(")[2].split()[0] or 1)
+    except (OSError, ValueError, TypeError, IndexError, AttributeError):
+        workers = 1
+    certs = " ".join(str(c) for c in args.certificates)
+    when = "" if per is None or per != per else (
+        f" (about {duration(PAPER_ENVIRONMENTS * per / max(workers, 1))} at the calibration's "
+        f"{per:.2g} s per environment on {max(workers, 1)} worker(s))")
+    return (f"nmpc-gap validate: {n} environments (the default for a --family); the paper's "
+            f"{PAPER_ENVIRONMENTS}: nmpc-gap validate {certs} --family {args.family} "
+            f"--environments {PAPER_ENVIRONMENTS}{when}")
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -38,8 +79,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("certificates", nargs="+", type=Path, metavar="CERT",
                    help="certificate_np{N_p}.json file(s) of one calibration")
-    p.add_argument("--environments", type=int, default=50_000,
-                   help="fresh environments (default 50000, the paper's)")
+    p.add_argument("--environments", type=int, default=None,
+                   help=f"fresh environments (default: {PAPER_ENVIRONMENTS}, the paper's, for "
+                   f"the arena; {FAMILY_ENVIRONMENTS} for a --family, a run of minutes, and the "
+                   "command of the paper-scale run is printed)")
     p.add_argument("--seed", type=int, default=None,
                    help="root seed (default: the certificate's; streams stay disjoint)")
     p.add_argument("--out", type=Path, default=None,
@@ -61,12 +104,15 @@ def run(args: argparse.Namespace) -> int:
     for cert in args.certificates:  # refused naming the argument, before any file is touched
         input_file("CERT", cert)
     family = family_from_args(args)
+    n_environments = environments(args, family)
     out = output_dir("--out", args.out if args.out is not None else args.certificates[0].parent)
+    if args.environments is None and family is not None:
+        print(paper_scale_hint(args, n_environments), file=sys.stderr)
     t0 = time.perf_counter()
     with execution_workers(args) as workers:
         results = validate_many(
             list(args.certificates),
-            args.environments,
+            n_environments,
             seed=args.seed,
             workers=workers,
             checkpoint=out / "validation_checkpoint.jsonl",
