@@ -137,10 +137,23 @@ def test_frame_shows_annulus_paths_metres_and_names_the_episode(episode):
     assert ax.get_xlabel() == "x [m]" and ax.get_ylabel() == "y [m]"
     assert len(ax.get_xticks()) >= 5
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
-    for want in ("path driven", "whole trajectory", "waypoint annulus", "start"):
+    for want in ("path driven", "other robots' paths", "waypoint annulus", "start"):
         assert want in labels
-    whole = [line for line in ax.get_lines() if len(line.get_xdata()) == rec.n_steps + 1]
-    assert whole, "the whole trajectory is drawn from the first frame"
+    assert "whole trajectory" not in labels
+    # the path is revealed as it is driven (issue 27 finding 8): at frame 6 no line reaches
+    # further than step 6, the robot's path and each other robot's path end where they are
+    lengths = sorted(len(line.get_xdata()) for line in ax.get_lines())
+    assert max(lengths) == 7, lengths
+    for j in range(rec.others.shape[1]):
+        assert any(len(line.get_xdata()) == 7 and np.allclose(line.get_xydata()[-1],
+                                                              rec.others[6, j, :2])
+                   for line in ax.get_lines()), f"other robot {j} has no trail"
+    # ticks on the cell edges: 0.4 m columns, 0.48 m rows
+    w, h = rec.scene.cell_size
+    assert (w, h) == pytest.approx((0.4, 0.48))
+    assert np.diff(ax.get_yticks()) == pytest.approx(np.full(5, h))
+    assert ax.get_yticks()[0] == pytest.approx(rec.scene.workspace_low[1])
+    assert np.diff(ax.get_xticks()) == pytest.approx(np.full(8, w))
     title = fig.texts[0].get_text()
     assert "episode 2" in title and "seed 1" in title and "time limit" in title
 

@@ -1,15 +1,16 @@
 """Animated GIFs of closed-loop episodes (:func:`save_episode_gif`) and single frames.
 
-Each frame shows the arena (obstacle and goal cells) with metre ticks, the controlled robot with
-its heading, the waypoint annulus around it (two dashed circles), the path driven so far (solid)
-over the whole episode's trajectory (dotted, visible from the first frame), the start, the
-uncontrolled robots, the step's sampled waypoints coloured by their cost ``S(w)`` (feasible ones;
-one colour-bar range for the whole episode, from every step's feasible costs), infeasible samples
-as grey crosses and the chosen waypoint (magenta star). The figure title names the episode, its
-seed and how it ended; the axes title gives the step, time, distance to the goal, "FALLBACK" on
-fallback steps and, when the controller carried a calibration certificate, its gap bound. On the
-final frame a marker shows where the goal was reached or the collision happened (the legend
-names the step), and that frame is held longer.
+Each frame shows the arena (obstacle and goal cells) with metre ticks on the cell edges (the 0.4
+m columns and 0.48 m rows of the 5 x 8 grid), the controlled robot with its heading, the
+waypoint annulus around it (two dashed circles), the path driven so far (solid; revealed as it
+is driven, nothing of the future is drawn), the start, the uncontrolled robots with their paths
+so far (thin, in their colour), the step's sampled waypoints coloured by their cost ``S(w)``
+(feasible ones; one colour-bar range for the whole episode, from every step's feasible costs),
+infeasible samples as grey crosses and the chosen waypoint (magenta star). The figure title
+names the episode, its seed and how it ended; the axes title gives the step, time, distance to
+the goal, "FALLBACK" on fallback steps and, when the controller carried a calibration
+certificate, its gap bound. On the final frame a marker shows where the goal was reached or the
+collision happened (the legend names the step), and that frame is held longer.
 
 :func:`choose_episode` is the default choice of ``nmpc-gap simulate --gif``: the longest
 successful episode, or the first failed one when none succeeded.
@@ -47,12 +48,13 @@ from nmpc_gap.arena.drawing import (
 from nmpc_gap.arena.episodes import EpisodeRecording, EpisodeResult
 
 __all__ = ["save_episode_gif", "draw_episode_frame", "frame_indices", "choose_episode",
-           "cost_range"]
+           "cost_range", "cell_ticks"]
 
 _GOAL_MARK = "#0b6e0b"
 _COLLISION_MARK = "#ffd700"
 _DRAWING_COLORS = (AGENT_COLOR, ANNULUS_COLOR, CHOSEN_COLOR, GOAL_COLOR, INFEASIBLE_COLOR,
                    OBSTACLE_COLOR, OTHER_COLOR, PATH_COLOR, _GOAL_MARK, _COLLISION_MARK)
+_OTHER_TRAIL_WIDTH = 1.3
 _OUTCOMES = {"goal": "goal reached", "obstacle": "collision with an obstacle",
              "workspace": "left the workspace", "agent": "collision with another robot",
              "truncated": "time limit reached"}
@@ -181,12 +183,14 @@ def _figure(ep: _Episode, figsize: tuple[float, float], dpi: float) -> tuple[Any
     colorbar.set_label("cost S(w) of feasible samples [m]\n(one range for the episode)",
                        fontsize=8)
     colorbar.ax.tick_params(labelsize=7)
-    handles = legend_handles(others=ep.rec.others.shape[1] > 0, trail=True,
+    has_others = ep.rec.others.shape[1] > 0
+    handles = legend_handles(others=has_others, trail=True,
                              annulus=ep.rec.annulus is not None, samples=True, chosen=True,
                              cost_color=mappable.cmap(0.5))
-    after_path = 1 + [h.get_label() for h in handles].index("path driven")
-    handles.insert(after_path, Line2D([], [], color=PATH_COLOR, lw=1.2, ls=":",
-                                      label="whole trajectory"))
+    if has_others:
+        after_path = 1 + [h.get_label() for h in handles].index("path driven")
+        handles.insert(after_path, Line2D([], [], color=OTHER_COLOR, lw=_OTHER_TRAIL_WIDTH,
+                                          label="other robots' paths"))
     handles.insert(1, Line2D([], [], marker="o", ls="none", mfc="white", mec=AGENT_COLOR,
                              mew=1.5, ms=7, label="start"))
     event = _event_style(ep.termination)
@@ -199,12 +203,24 @@ def _figure(ep: _Episode, figsize: tuple[float, float], dpi: float) -> tuple[Any
     return fig, ax, norm
 
 
+def cell_ticks(ax: Any, scene: Any) -> None:
+    """Ticks on the cell edges of ``scene``: every column (0.4 m) on x, every row (0.48 m) on
+    y, from the workspace's lower corner, labelled in metres."""
+    low, high = np.asarray(scene.workspace_low, float), np.asarray(scene.workspace_high, float)
+    for axis, lo, hi, size in zip((ax.xaxis, ax.yaxis), low, high, scene.cell_size,
+                                  strict=True):
+        n = int(round((hi - lo) / size))
+        ticks = np.round(lo + size * np.arange(n + 1), 6)
+        axis.set_ticks(ticks, labels=[f"{t:g}" for t in ticks])
+
+
 def _draw_background(ax: Any, ep: _Episode) -> None:
-    """What every frame shares: cells, metre ticks, the whole trajectory and the start."""
+    """What every frame shares: cells, metre ticks on the cell edges and the start (nothing of
+    the path: it is revealed as it is driven)."""
     rec = ep.rec
     draw_cells(ax, rec.scene)
     metre_axes(ax)
-    ax.plot(rec.agent[:, 0], rec.agent[:, 1], color=PATH_COLOR, lw=1.4, ls=":", zorder=3.55)
+    cell_ticks(ax, rec.scene)
     ax.plot(rec.agent[0, 0], rec.agent[0, 1], marker="o", ms=7, mfc="white", mec=AGENT_COLOR,
             mew=1.5, zorder=3.56)
 
@@ -220,6 +236,10 @@ def _draw_frame(ax: Any, norm: Any, ep: _Episode, k: int, cert_line: str) -> lis
     added = draw_state(ax, rec.agent[k], rec.others[k], points, costs, chosen,
                        infeasible_cost=rec.infeasible_cost, norm=norm,
                        trail=rec.agent[: k + 1, :2], annulus=rec.annulus if step else None)
+    for j in range(rec.others.shape[1]):  # every other robot's path so far
+        added += ax.plot(rec.others[: k + 1, j, 0], rec.others[: k + 1, j, 1],
+                         color=OTHER_COLOR, lw=_OTHER_TRAIL_WIDTH, zorder=3.55,
+                         solid_capstyle="round")
     event = _event_style(ep.termination)
     status = ""
     if step and rec.fallback[k]:
