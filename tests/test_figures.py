@@ -301,6 +301,8 @@ def test_figures_quick_writes_every_file(tmp_path, capsys):
     for name in FILES:
         path = tmp_path / name
         assert path.is_file() and path.stat().st_size > 0, name
+        if name.endswith(".json"):
+            continue
         with Image.open(path) as im:
             assert len(np.unique(np.asarray(im.convert("RGB")).reshape(-1, 3), axis=0)) > 20
     with Image.open(tmp_path / "episode.gif") as im:
