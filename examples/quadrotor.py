@@ -8,7 +8,7 @@ law (position PD -> tilt -> attitude PD) tracks over the horizon. The quadrotor 
 unstable, so random thrust sequences tumble it; the waypoint controller flies at once.
 
 Run ``python examples/quadrotor.py``; certify it with ``cp examples/quadrotor.py quad.py`` and
-``nmpc-gap calibrate --family quad:QuadObstacle --environments 60 --samples 100``.
+``nmpc-gap calibrate --family quad:QuadObstacle --samples 100`` (R = 459).
 """
 
 from __future__ import annotations
