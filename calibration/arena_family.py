@@ -129,6 +129,8 @@ class ArenaFamily:
     name: ClassVar[str] = ARENA_FAMILY
     units: ClassVar[str] = "m"
     reference_settings_type: ClassVar[type] = ReferenceSettings
+    is_the_papers: ClassVar[bool] = True
+    """The paper's problem (its rank-1 certificate is "the paper's")."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.config, MPCConfig):

@@ -42,6 +42,8 @@ class ArenaReference:
 
     method: ClassVar[str] = REFERENCE_METHOD
     label: ClassVar[str] = "IPOPT"
+    refinement_key: ClassVar[str] = "ipopt_status"
+    """The record field listing the refinement runs of an environment."""
     improvement_key: ClassVar[str] = "improved_by_more_than_0.1mm_fraction"
     """The certificate's key for the share improved on the best sample by > 0.1 mm."""
 

@@ -273,6 +273,8 @@ class SampledReference:
 
     method: ClassVar[str] = DEFAULT_METHOD
     label: ClassVar[str] = "scipy polish"
+    refinement_key: ClassVar[str] = "polish_success"
+    """The record field listing the refinement runs of an environment."""
     improvement_key: ClassVar[str] = "improved_by_more_than_threshold_fraction"
 
     def optimum(self, problem: Any, rng: np.random.Generator) -> ReferenceResult:

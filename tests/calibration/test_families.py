@@ -286,7 +286,8 @@ def test_contract_family_on_two_workers_holds_on_fresh_instances():
     the exact optimum (an independent reference): coverage >= 1 - epsilon within binomial
     noise, and attach refuses the certificate for another family."""
     fam, eps, n_p = Integrator(), 0.1, 30
-    cert = calibrate(60, n_p, eps, family=fam, workers=2, seed=0, **QUICK)
+    cert = calibrate(60, n_p, eps, family=fam, workers=2, seed=0, **{
+        **QUICK, "reference": FamilyReferenceSettings()})  # QUICK's is beaten by its check
     assert cert.failures == 0 and cert.confidence > 0.99
     rng = np.random.default_rng(12345)
     n_fresh, gaps = 3000, []
