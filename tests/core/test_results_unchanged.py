@@ -1,18 +1,29 @@
-"""The core's results are bit-identical to those of the code before the speed work of issue 16.
+"""The core's results are those of the code before the speed work of issue 16, on any CPU.
 
-``data/core_results.json`` was written by the implementation *before* the hot paths of
+``data/core_results.json.gz`` holds what the implementation *before* the hot paths of
 ``certified_minimize`` / ``bound_gap`` / ``percentile_minimize(_batch)`` / ``bound_gap_batch``
-were reworked (the code of commit 04614b6; ``python tests/core/test_results_unchanged.py``
-regenerates it, do that only when a change of results is intended). Every case runs a fixed
-seed on a fixed problem and records every field of the returned objects: scalars exactly (with
-their type, floats as hex) and arrays as dtype, shape and the first 128 bits of a SHA-256 of
-their bytes, so a single bit anywhere differs. The ``signed_zeros`` cost (plateaus of +0.0 and
--0.0) catches a change of sorting or selection that keeps the values but not their order.
+were reworked returned (the code of commit 04614b6; first recorded as SHA-256 digests on an
+AVX-512 machine, re-recorded as values by ``python tests/core/test_results_unchanged.py`` from
+code that reproduced every one of those digests, so the values are the old code's). Every case
+runs a fixed seed on a fixed problem and records every field of the returned objects: types,
+dtypes, shapes, integers, strings and booleans exactly, floats as values. The comparison:
+
+- floats within ``RTOL = 1e-12`` and ``ATOL = 1e-11``: the costs are the benchmark functions
+  (sums of at most 10 terms of size <= 100 with ``sin``/``cos``/``exp``/``sqrt``, whose numpy
+  SIMD kernels differ by a few ulp between AVX-512, AVX2 and the baseline: at most ~1e-13
+  absolute, and the certificate's fields are a few more operations on them); a changed
+  algorithm moves them by far more (a different sample, subset or variance);
+- ``-0.0 == 0.0``: x86-simd-sort orders signed zeros differently at each SIMD level, so the
+  ``signed_zeros`` costs (plateaus of +0.0 and -0.0) compare by value; they still catch a change
+  of sorting or selection that changes values or their order;
+- a chosen ``index`` exactly, except a near tie: the recorded costs at the recorded and the
+  computed index differ, but by no more than the tolerance (exact ties are decided by the
+  deterministic tie rule, so they must match); at most ``MAX_NEAR_TIES`` per case.
 """
 
 from __future__ import annotations
 
-import hashlib
+import gzip
 import json
 import pathlib
 import sys
@@ -36,15 +47,24 @@ from nmpc_gap import (
 from nmpc_gap.certify.subsets import subset_costs
 from nmpc_gap.experiments.functions import get_benchmark
 
-DATA = pathlib.Path(__file__).parent / "data" / "core_results.json"
+if __name__ == "__main__":  # run as a script: golden.py sits in tests/
+    sys.path.insert(0, str(pathlib.Path(__file__).resolve().parents[1]))
+from golden import close_mask, scalar_close  # noqa: E402
+
+pytestmark = pytest.mark.golden
+
+DATA = pathlib.Path(__file__).parent / "data" / "core_results.json.gz"
+RTOL = 1e-12
+ATOL = 1e-11
+MAX_NEAR_TIES = 1
 
 
 def _array(a: Any) -> Any:
     if a is None:
         return None
     a = np.asarray(a)
-    digest = hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()[:32]
-    return f"{a.dtype}{list(a.shape)}:{digest}"
+    data = a.ravel().tolist() if a.dtype.kind in "fbiu" else [str(v) for v in a.ravel()]
+    return {"array": str(a.dtype), "shape": list(a.shape), "data": data}
 
 
 def _scalar(v: Any) -> Any:
@@ -52,7 +72,7 @@ def _scalar(v: Any) -> Any:
     if v is None:
         return None
     if isinstance(v, float | np.floating):
-        return [type(v).__name__, float(v).hex()]
+        return [type(v).__name__, float(v)]
     return [type(v).__name__, v if isinstance(v, str | bool) else int(v)]
 
 
@@ -86,16 +106,23 @@ _GAP_SCALARS = ("bound", "epsilon", "confidence", "n_samples", "subset_size", "s
                 "optimum_lower_bound")
 
 
+def _as_set(a: Any) -> Any:
+    """``subset_values`` are "in no particular order": ``np.partition`` orders them differently
+    at each SIMD level, so they are recorded (and compared) sorted, as the set they are."""
+    return None if a is None else np.sort(a, axis=-1)
+
+
 def _gap(c: Any) -> dict[str, Any]:
     out = {"type": type(c).__name__, "to_dict": c.to_dict()}
-    out.update({k: _array(getattr(c, k)) for k in _GAP_ARRAYS})
+    out.update({k: _array(_as_set(getattr(c, k)) if k == "subset_values" else getattr(c, k))
+                for k in _GAP_ARRAYS})
     out.update({k: _scalar(getattr(c, k)) for k in _GAP_SCALARS})
     return out
 
 
 def _gap_batch(b: Any) -> dict[str, Any]:
     out = {"type": type(b).__name__, "len": len(b)}
-    out.update({k: _array(getattr(b, k))
+    out.update({k: _array(_as_set(getattr(b, k)) if k == "subset_values" else getattr(b, k))
                 for k in ("bounds", "subset_values", "values", "subsets", "variances")})
     out.update({k: _scalar(getattr(b, k)) for k in ("epsilon", "confidence", "n_samples",
                                                     "subset_size", "subset_rule")})
@@ -280,9 +307,79 @@ def _compute() -> dict[str, Any]:
     return json.loads(json.dumps({name: fn() for name, fn in _cases().items()}))
 
 
+def _is_array(v: Any) -> bool:
+    return isinstance(v, dict) and "array" in v
+
+
+def _near_tie(got: int, want: int, costs: dict[str, Any], row: int | None = None) -> bool:
+    """The recorded costs at ``got`` and ``want`` differ, by no more than the tolerance."""
+    c = np.asarray(costs["data"], dtype=float).reshape(costs["shape"])
+    a, b = (c[got], c[want]) if row is None else (c[row, got], c[row, want])
+    return bool(a != b) and scalar_close(float(a), float(b), rtol=RTOL, atol=ATOL)
+
+
+def compare(got: Any, want: Any, path: str = "") -> tuple[list[str], list[str]]:
+    """``(differences, near_ties)`` between a computed and a recorded case (see the module's
+    docstring for the rules)."""
+    diffs: list[str] = []
+    ties: list[str] = []
+    if _is_array(want):
+        if not _is_array(got) or (got["array"], got["shape"]) != (want["array"], want["shape"]):
+            return [f"{path}: {_head(got)} != recorded {_head(want)}"], ties
+        g, w = np.asarray(got["data"]), np.asarray(want["data"])
+        if want["array"].startswith("float"):
+            ok = close_mask(g, w, rtol=RTOL, atol=ATOL)
+        else:
+            ok = g == w
+        if not np.all(ok):
+            k = int(np.flatnonzero(~ok)[0])
+            diffs.append(f"{path}: {int((~ok).sum())} of {w.size} differ, first [{k}] "
+                         f"{g[k]!r} != recorded {w[k]!r}")
+        return diffs, ties
+    if isinstance(want, dict):
+        if not isinstance(got, dict) or sorted(got) != sorted(want):
+            return [f"{path}: keys {_head(got)} != recorded {_head(want)}"], ties
+        keys = list(want)
+        if {"index", "costs", "x"} <= set(want) and got["index"] != want["index"]:
+            keys = [k for k in keys if k not in ("index", "x", "cost")]
+            if _is_array(want["index"]):  # a batch: one index per trial
+                gi, wi = got["index"]["data"], want["index"]["data"]
+                for t, (a, b) in enumerate(zip(gi, wi, strict=True)):
+                    if a != b:
+                        (ties if _near_tie(a, b, want["costs"], t) else diffs).append(
+                            f"{path}/index[{t}]: {a} != recorded {b}")
+            else:
+                a, b = got["index"][1], want["index"][1]
+                (ties if _near_tie(a, b, want["costs"]) else diffs).append(
+                    f"{path}/index: {a} != recorded {b}")
+        for k in keys:
+            d, t = compare(got[k], want[k], f"{path}/{k}")
+            diffs += d
+            ties += t
+        return diffs, ties
+    if isinstance(want, list) and len(want) == 2 and want[0] in ("float", "float64"):
+        if not (isinstance(got, list) and got[0] == want[0]
+                and scalar_close(float(got[1]), float(want[1]), rtol=RTOL, atol=ATOL)):
+            diffs.append(f"{path}: {got!r} != recorded {want!r}")
+        return diffs, ties
+    if isinstance(want, float):  # in to_dict()
+        if not (isinstance(got, float) and scalar_close(got, want, rtol=RTOL, atol=ATOL)):
+            diffs.append(f"{path}: {got!r} != recorded {want!r}")
+        return diffs, ties
+    if got != want or type(got) is not type(want):
+        diffs.append(f"{path}: {got!r} != recorded {want!r}")
+    return diffs, ties
+
+
+def _head(v: Any) -> str:
+    if _is_array(v):
+        return f"{v['array']}{v['shape']}"
+    return repr(sorted(v))[:120] if isinstance(v, dict) else repr(v)[:120]
+
+
 @pytest.fixture(scope="module")
 def stored() -> dict[str, Any]:
-    return json.loads(DATA.read_text())
+    return json.loads(gzip.decompress(DATA.read_bytes()))
 
 
 def test_fixture_covers_every_case(stored):
@@ -290,14 +387,46 @@ def test_fixture_covers_every_case(stored):
 
 
 @pytest.mark.parametrize("name", sorted(_cases()))
-def test_results_bit_identical(stored, name):
+def test_results_unchanged(stored, name):
     got = json.loads(json.dumps(_cases()[name]()))
-    assert got == stored[name]
+    diffs, ties = compare(got, stored[name])
+    assert not diffs, f"{len(diffs)} fields differ: " + "; ".join(diffs[:5])
+    assert len(ties) <= MAX_NEAR_TIES, f"{len(ties)} near ties flipped: {ties}"
+
+
+def test_the_comparison_catches_changes(stored):
+    """A change beyond the tolerance, of an index, a type or a shape is caught; a sign of zero
+    and a change within the tolerance are not."""
+    want = stored["certified_minimize/rastrigin2/best/0"]
+    assert compare(want, want) == ([], [])
+
+    def edited(path: list[str], fn) -> Any:
+        got = json.loads(json.dumps(want))
+        node = got
+        for k in path[:-1]:
+            node = node[k]
+        node[path[-1]] = fn(node[path[-1]])
+        return got
+
+    def scale(arr: dict, f: float) -> dict:
+        return {**arr, "data": [v * f for v in arr["data"]]}
+
+    assert compare(edited(["cert", "values"], lambda a: scale(a, 1 + 1e-9)), want)[0]
+    assert not compare(edited(["cert", "values"], lambda a: scale(a, 1 + 1e-14)), want)[0]
+    assert compare(edited(["cert", "bound"], lambda v: [v[0], v[1] * (1 + 1e-9)]), want)[0]
+    assert compare(edited(["cert", "to_dict", "bound"], lambda v: v + 1e-6), want)[0]
+    assert compare(edited(["result", "index"], lambda v: [v[0], v[1] + 1]), want)[0]
+    assert compare(edited(["result", "n_samples"], lambda v: ["float", float(v[1])]), want)[0]
+    assert compare(edited(["cert", "values"], lambda a: {**a, "shape": [a["shape"][0], 1]}),
+                   want)[0]
+    zeros = {"array": "float64", "shape": [2], "data": [0.0, -0.0]}
+    assert compare({**zeros, "data": [-0.0, 0.0]}, zeros) == ([], [])
 
 
 if __name__ == "__main__":  # regenerate the fixture (only for an intended change of results)
     DATA.parent.mkdir(exist_ok=True)
     cases = _compute()
-    DATA.write_text("{\n" + ",\n".join(f"{json.dumps(k)}: {json.dumps(cases[k], sort_keys=True)}"
-                                        for k in sorted(cases)) + "\n}\n")
+    text = "{\n" + ",\n".join(f"{json.dumps(k)}: {json.dumps(cases[k], sort_keys=True)}"
+                               for k in sorted(cases)) + "\n}\n"
+    DATA.write_bytes(gzip.compress(text.encode(), compresslevel=9, mtime=0))
     print(f"wrote {DATA} ({DATA.stat().st_size} bytes)", file=sys.stderr)

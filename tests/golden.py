@@ -1,0 +1,59 @@
+"""Comparisons for the golden (recorded-fixture) tests, so that they hold on any CPU.
+
+numpy picks SIMD kernels for ``sin``/``cos``/``exp``/``sort`` at run time; AVX-512, AVX2 and the
+x86-64-v2 baseline round differently in the last bit and order ``-0.0``/``0.0`` differently. A
+fixture recorded on one machine therefore holds *values*, and a test compares floats with a
+tolerance it states and justifies (:func:`assert_close`), integers, booleans and strings exactly,
+and ``-0.0 == 0.0`` (``==`` semantics: a sign of zero is not a result). Every golden test module
+carries ``pytestmark = pytest.mark.golden``; ``.ci/run`` runs them a second time with numpy's
+dispatch cut to the baseline (``NPY_DISABLE_CPU_FEATURES``).
+
+Conventions:
+
+- ``rtol``/``atol`` are module constants of the test with a comment deriving them from the
+  arithmetic (a few operations: ``1e-12``; a long loop: what its error growth allows);
+- a discrete outcome that follows from floats (a chosen index, a collision) must match exactly,
+  except where the recorded margin is within the tolerance; the test counts those exceptions
+  and bounds their number;
+- the fixture is written by a function next to it (``python <the file>`` regenerates it).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+
+def close_mask(got: Any, want: Any, *, rtol: float, atol: float) -> np.ndarray:
+    """Elementwise ``|got - want| <= atol + rtol * |want|``; equal infinities and NaN at the same
+    place count as close, ``-0.0`` equals ``0.0``."""
+    got, want = np.asarray(got, dtype=float), np.asarray(want, dtype=float)
+    with np.errstate(invalid="ignore"):
+        ok = np.abs(got - want) <= atol + rtol * np.abs(want)
+    return ok | (got == want) | (np.isnan(got) & np.isnan(want))
+
+
+def assert_close(got: Any, want: Any, *, rtol: float, atol: float, what: str = "") -> None:
+    """``got`` equals ``want`` within the tolerance: same shape, floats within ``rtol``/``atol``
+    (see :func:`close_mask`), anything else exactly; the message names the first bad element."""
+    got, want = np.asarray(got), np.asarray(want)
+    assert got.shape == want.shape, f"{what}: shape {got.shape} != recorded {want.shape}"
+    if want.dtype.kind in "fc" or got.dtype.kind in "fc":
+        ok = close_mask(got, want, rtol=rtol, atol=atol)
+    else:
+        ok = got == want
+    if not np.all(ok):
+        bad = np.argwhere(~np.asarray(ok))
+        first = tuple(int(i) for i in bad[0])
+        raise AssertionError(f"{what}: {len(bad)} of {want.size} elements differ, first at "
+                             f"{first}: {got[first]!r} != recorded {want[first]!r} "
+                             f"(rtol={rtol}, atol={atol})")
+
+
+def scalar_close(got: float, want: float, *, rtol: float, atol: float) -> bool:
+    """:func:`close_mask` for two Python floats."""
+    if math.isnan(want) or math.isnan(got):
+        return math.isnan(want) and math.isnan(got)
+    return got == want or abs(got - want) <= atol + rtol * abs(want)
