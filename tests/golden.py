@@ -57,3 +57,24 @@ def scalar_close(got: float, want: float, *, rtol: float, atol: float) -> bool:
     if math.isnan(want) or math.isnan(got):
         return math.isnan(want) and math.isnan(got)
     return got == want or abs(got - want) <= atol + rtol * abs(want)
+
+
+def json_differences(got: Any, want: Any, *, rtol: float, atol: float, path: str = "") -> list[str]:
+    """Where two JSON-like values differ: dict keys, list lengths, strings, integers and booleans
+    exactly, floats within the tolerance (:func:`scalar_close`)."""
+    if isinstance(want, dict):
+        if not isinstance(got, dict) or sorted(got) != sorted(want):
+            return [f"{path}: keys {sorted(got) if isinstance(got, dict) else got!r} != "
+                    f"recorded {sorted(want)}"]
+        return [d for k in want for d in json_differences(got[k], want[k], rtol=rtol,
+                                                          atol=atol, path=f"{path}/{k}")]
+    if isinstance(want, list):
+        if not isinstance(got, list) or len(got) != len(want):
+            return [f"{path}: {got!r} != recorded {want!r}"]
+        return [d for i, (a, b) in enumerate(zip(got, want, strict=True))
+                for d in json_differences(a, b, rtol=rtol, atol=atol, path=f"{path}[{i}]")]
+    if isinstance(want, float) and isinstance(got, float | int) and not isinstance(got, bool):
+        ok = scalar_close(float(got), want, rtol=rtol, atol=atol)
+    else:
+        ok = type(got) is type(want) and got == want
+    return [] if ok else [f"{path}: {got!r} != recorded {want!r}"]
