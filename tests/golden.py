@@ -78,3 +78,16 @@ def json_differences(got: Any, want: Any, *, rtol: float, atol: float, path: str
     else:
         ok = type(got) is type(want) and got == want
     return [] if ok else [f"{path}: {got!r} != recorded {want!r}"]
+
+
+def index_flips(got: Any, want: Any, costs: Any, *, rtol: float,
+                atol: float) -> tuple[np.ndarray, np.ndarray]:
+    """Rows where a chosen index (``got``/``want`` of shape ``(n,)``, into the rows of the
+    recorded ``costs`` ``(n, m)``) differs: ``(changed, near_ties)``. A near tie is a row whose
+    recorded costs at the two indices differ by no more than the tolerance (an exact tie is
+    decided by a deterministic rule, so it is a change); anything else is a change."""
+    got, want, costs = np.asarray(got), np.asarray(want), np.asarray(costs, dtype=float)
+    rows = np.flatnonzero(got != want)
+    a, b = costs[rows, got[rows]], costs[rows, want[rows]]
+    tie = (a != b) & close_mask(a, b, rtol=rtol, atol=atol)
+    return rows[~tie], rows[tie]

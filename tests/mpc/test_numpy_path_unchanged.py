@@ -1,20 +1,33 @@
 """The numpy path of the waypoint MPC gives the numbers it gave before it was made faster.
 
-``data/numpy_path_digests.json`` was written by ``python tests/mpc/test_numpy_path_unchanged.py``
-with the code before the numpy path's speed-up (commit af63cb6): SHA-256 digests of whole MPC
-steps with ``kernel="numpy"`` (the line-of-sight rule, constant-velocity others, a longer
-horizon and a wider annulus: the cases the paper-problem regression of
-``test_waypoint_regression.py`` does not cover) and of the functions that path calls
+``data/numpy_path_reference.npz`` holds what the code before the numpy path's speed-up (commit
+af63cb6) returned: whole MPC steps with ``kernel="numpy"`` (the line-of-sight rule,
+constant-velocity others, a longer horizon and a wider annulus: the cases the paper-problem
+regression of ``test_waypoint_regression.py`` does not cover) and the functions that path calls
 (``Scene.in_obstacle`` / ``in_goal`` / ``in_workspace``, ``barrier``, ``probe_indices``,
 ``DistanceField``, ``lyapunov_rollout``, ``Annulus.sample``) on points on and beside cell lines
-and the workspace's edges, on several grid shapes. Every digest must be reproduced bit for bit
-(values, dtype and shape).
+and the workspace's edges, on several grid shapes. It was first recorded as SHA-256 digests and
+re-recorded as values (``python tests/mpc/test_numpy_path_unchanged.py``) by code that
+reproduced every digest. The comparison (see ``tests/golden.py``):
+
+- dtypes and shapes exactly; booleans and integers (the predicates, ``probe_indices``, the
+  chosen index, feasibility) exactly: the predicates compare coordinates after a subtraction and
+  a division, correctly rounded on every IEEE CPU;
+- the functions' floats within ``UNIT_RTOL = UNIT_ATOL = 1e-12`` (m): a few operations each
+  (``sin``/``cos``/``sqrt`` of the annulus and the rollout, whose numpy SIMD kernels differ by a
+  few ulp between CPUs; a field value is a sum of lattice-edge lengths, ~1e-14 relative);
+- the MPC steps' samples, costs and controls within ``STEP_RTOL = STEP_ATOL = 1e-9``: a cost is a
+  rollout over the horizon (up to 9 unicycle steps of ``sin``/``cos``), field and barrier look-ups
+  and weighted sums, so an ulp-level change of a pose can grow by the weights and the field's
+  slope to ~1e-12; 1e-9 keeps three orders of margin and is far below any change of the problem;
+- a chosen index that differs only at a near tie (the recorded costs at both indices differ by
+  no more than the tolerance) is counted, at most ``MAX_NEAR_TIES`` per configuration, and its
+  control is not compared.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +40,16 @@ from nmpc_gap.arena.scene import Scene, barrier
 from nmpc_gap.arena.unicycle import lyapunov_rollout
 from nmpc_gap.certify.spaces import Annulus
 
-DATA = Path(__file__).parent / "data" / "numpy_path_digests.json"
+if __name__ == "__main__":  # run as a script: golden.py sits in tests/
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from golden import assert_close, index_flips  # noqa: E402
+
+pytestmark = pytest.mark.golden
+
+DATA = Path(__file__).parent / "data" / "numpy_path_reference.npz"
+UNIT_RTOL = UNIT_ATOL = 1e-12
+STEP_RTOL = STEP_ATOL = 1e-9
+MAX_NEAR_TIES = 2
 CONFIGS = {
     "line_of_sight": {},
     "line_of_sight_cv": {"others_prediction": "constant_velocity"},
@@ -35,11 +57,9 @@ CONFIGS = {
 }
 
 
-def digest(a) -> str:
-    a = np.asarray(a)
-    h = hashlib.sha256(f"{a.dtype.str}{a.shape}".encode())
-    h.update(np.ascontiguousarray(a).tobytes())
-    return h.hexdigest()
+def value(a) -> np.ndarray:
+    """What is recorded of an output: a copy of its value."""
+    return np.array(a, copy=True)
 
 
 def steps():
@@ -83,12 +103,16 @@ def record() -> dict:
     out: dict = {}
     for name, kw in CONFIGS.items():
         mpc = PercentileMPC(MPCConfig(**kw), kernel="numpy")
-        rows = []
+        rows: dict[str, list] = {k: [] for k in ("samples", "costs", "index", "control",
+                                                 "feasible")}
         for scene, state, others, vel, k in steps():
             sol = mpc.solve(state, scene, others, rng=k, others_velocity=vel)
-            rows.append([digest(sol.result.samples), digest(sol.result.costs),
-                         int(sol.result.index), digest(sol.control), bool(sol.feasible)])
-        out[name] = rows
+            rows["samples"].append(sol.result.samples)
+            rows["costs"].append(sol.result.costs)
+            rows["index"].append(int(sol.result.index))
+            rows["control"].append(sol.control)
+            rows["feasible"].append(bool(sol.feasible))
+        out.update({f"{name}/{k}": np.array(v) for k, v in rows.items()})
     g = np.random.default_rng(77)
     units = {}
     for shape in ((5, 8), (3, 7), (6, 5)):
@@ -103,28 +127,29 @@ def record() -> dict:
             R = P[:240].reshape(4, 60, 2)
             key = f"{shape[0]}x{shape[1]}-{s}"
             units[key] = [
-                digest(scene.in_obstacle(P)), digest(scene.in_obstacle(R)),
-                digest(scene.in_obstacle(P[5])), digest(scene.in_goal(P)),
-                digest(scene.in_workspace(P)), digest(scene.in_workspace(R)),
-                *map(digest, grid.probe_indices(R, shape)),
-                digest(barrier(P, scene, O)), digest(barrier(P, scene, np.empty((0, 2)))),
-                digest(barrier(R, scene, g.uniform(-1, 1, (4, 1, 2, 2)), 0.1)),
-                digest(barrier(P[3], scene, O)),
+                value(scene.in_obstacle(P)), value(scene.in_obstacle(R)),
+                value(scene.in_obstacle(P[5])), value(scene.in_goal(P)),
+                value(scene.in_workspace(P)), value(scene.in_workspace(R)),
+                *map(value, grid.probe_indices(R, shape)),
+                value(barrier(P, scene, O)), value(barrier(P, scene, np.empty((0, 2)))),
+                value(barrier(R, scene, g.uniform(-1, 1, (4, 1, 2, 2)), 0.1)),
+                value(barrier(P[3], scene, O)),
             ]
     for k in range(4):
         scene = sample_scene(k)
         f = distance_field(scene)
         P = edge_points((5, 8), g)
         x0 = np.array([*g.uniform(-1.5, 1.5, 2), g.uniform(-7, 7)])
-        units[f"field-{k}"] = [digest(f(P)), digest(f(P.reshape(10, 30, 2))), digest(f(P[2])),
-                               digest(lyapunov_rollout(x0, P[:50], 6, dt=0.05)),
-                               digest(lyapunov_rollout(x0, P[:1], 1))]
+        units[f"field-{k}"] = [value(f(P)), value(f(P.reshape(10, 30, 2))), value(f(P[2])),
+                               value(lyapunov_rollout(x0, P[:50], 6, dt=0.05)),
+                               value(lyapunov_rollout(x0, P[:1], 1))]
     for k in range(12):
         c = g.uniform([-1.7, -1.3], [1.7, 1.3])
         lo, hi = np.array([-1.6, -1.2]), np.array([1.6, 1.2])
-        units[f"annulus-{k}"] = [digest(Annulus(c, 0.05, 0.3, (lo, hi)).sample(300, k)),
-                                 digest(Annulus(c, 0.0, 0.2).sample(77, k))]
-    out["units"] = units
+        units[f"annulus-{k}"] = [value(Annulus(c, 0.05, 0.3, (lo, hi)).sample(300, k)),
+                                 value(Annulus(c, 0.0, 0.2).sample(77, k))]
+    for key, values in units.items():
+        out.update({f"units/{key}/{i}": v for i, v in enumerate(values)})
     return out
 
 
@@ -133,11 +158,39 @@ def now() -> dict:
     return record()
 
 
+@pytest.fixture(scope="module")
+def recorded() -> dict:
+    with np.load(DATA) as data:
+        return {k: data[k] for k in data.files}
+
+
+def test_fixture_covers_every_output(now, recorded):
+    assert sorted(now) == sorted(recorded)
+
+
 @pytest.mark.parametrize("name", [*CONFIGS, "units"])
-def test_numpy_path_reproduces_the_recorded_digests(name, now):
-    recorded = json.loads(DATA.read_text())
-    assert now[name] == recorded[name]
+def test_numpy_path_reproduces_the_recorded_values(name, now, recorded):
+    keys = [k for k in recorded if k.startswith(name + "/")]
+    assert keys
+    for key in keys:
+        assert now[key].dtype == recorded[key].dtype, key
+    if name == "units":
+        for key in keys:
+            assert_close(now[key], recorded[key], rtol=UNIT_RTOL, atol=UNIT_ATOL, what=key)
+        return
+    got = {k.split("/")[1]: now[k] for k in keys}
+    want = {k.split("/")[1]: recorded[k] for k in keys}
+    for key in ("samples", "costs", "feasible"):
+        assert_close(got[key], want[key], rtol=STEP_RTOL, atol=STEP_ATOL, what=f"{name}/{key}")
+    changed, ties = index_flips(got["index"], want["index"], want["costs"],
+                                rtol=STEP_RTOL, atol=STEP_ATOL)
+    assert changed.size == 0, f"{name}: chosen index differs at steps {changed[:5]}"
+    assert ties.size <= MAX_NEAR_TIES, f"{name}: {ties.size} near ties flipped"
+    same = got["index"] == want["index"]
+    assert_close(got["control"][same], want["control"][same], rtol=STEP_RTOL, atol=STEP_ATOL,
+                 what=f"{name}/control")
 
 
-if __name__ == "__main__":  # re-record (only from the code the digests describe)
-    DATA.write_text(json.dumps(record(), indent=0))
+if __name__ == "__main__":  # re-record (only from the code the values describe)
+    np.savez_compressed(DATA, **record())
+    print(f"wrote {DATA} ({DATA.stat().st_size} bytes)")

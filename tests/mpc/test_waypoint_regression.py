@@ -1,18 +1,28 @@
 """The waypoint MPC's results are those of the 0.1 implementation (issue 16: faster, same answers).
 
-``data/waypoint_regression.json`` was written by ``python tests/mpc/test_waypoint_regression.py``
-at commit 04614b6, before the step was rewritten for speed. For 640 steps -- random free states
-across the arena (near walls, obstacles and the other robots too), both predictions of the
-others, the clipped and the unclipped annulus -- it holds the SHA-256 of the sampled waypoints
-and of their costs, the chosen index and the control. Every kernel must reproduce them bit for
-bit with ``line_of_sight=False`` (the paper's problem, the only one 0.1 had).
+``data/waypoint_regression.npz`` holds, for 320 steps -- random free states across the arena
+(near walls, obstacles and the other robots too), both predictions of the others, the clipped
+and the unclipped annulus -- the sampled waypoints and their costs, the chosen index, the
+control and feasibility, as the 0.1 implementation (commit 04614b6, before the step was
+rewritten for speed) computed them: first recorded as SHA-256 digests on an AVX-512 machine,
+re-recorded as values (``python tests/mpc/test_waypoint_regression.py``) by code that reproduced
+every digest. Every kernel must reproduce them with ``line_of_sight=False`` (the paper's problem,
+the only one 0.1 had):
+
+- samples, costs and controls within ``RTOL = ATOL = 1e-9`` (m, m/s, rad/s; the cost's units):
+  a cost is a rollout of the unicycle over the horizon (``sin``/``cos``, whose numpy SIMD kernels
+  differ by a few ulp between CPUs; the compiled kernel has its own libm calls), field and
+  barrier look-ups and weighted sums, so an ulp-level pose change grows to ~1e-12 at most;
+  1e-9 keeps three orders of margin and is far below any change of the problem;
+- feasibility and the chosen index exactly, except a near tie (the recorded costs at both
+  indices differ by no more than the tolerance; counted, at most ``MAX_NEAR_TIES``), whose
+  control is then not compared.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +31,15 @@ import pytest
 from nmpc_gap import MPCConfig, PercentileMPC, sample_scene
 from nmpc_gap.arena.waypoint import numba_kernels
 
-DATA = Path(__file__).parent / "data" / "waypoint_regression.json"
+if __name__ == "__main__":  # run as a script: golden.py sits in tests/
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from golden import assert_close, index_flips  # noqa: E402
+
+pytestmark = pytest.mark.golden
+
+DATA = Path(__file__).parent / "data" / "waypoint_regression.npz"
+RTOL = ATOL = 1e-9
+MAX_NEAR_TIES = 2
 KERNELS = ["numpy"] + (["numba"] if numba_kernels() is not None else [])
 
 
@@ -58,38 +76,47 @@ def cases():
             k += 1
 
 
-def digest(a: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(a, dtype=float).tobytes()).hexdigest()
-
-
-def record(kernel: str) -> list[dict]:
-    out = []
+def record(kernel: str) -> dict[str, np.ndarray]:
+    rows: dict[str, list] = {k: [] for k in ("samples", "costs", "index", "control", "feasible")}
     mpcs = {p: PercentileMPC(paper_config(others_prediction=p), kernel=kernel)
             for p in ("static", "constant_velocity")}
     for scene, state, others, vel, prediction, k in cases():
         sol = mpcs[prediction].solve(state, scene, others, rng=k, others_velocity=vel)
-        out.append({
-            "samples": digest(sol.result.samples), "costs": digest(sol.result.costs),
-            "index": int(sol.result.index), "control": sol.control.tolist(),
-            "feasible": bool(sol.feasible),
-        })
-    return out
+        rows["samples"].append(np.asarray(sol.result.samples, dtype=float))
+        rows["costs"].append(np.asarray(sol.result.costs, dtype=float))
+        rows["index"].append(int(sol.result.index))
+        rows["control"].append(np.asarray(sol.control, dtype=float))
+        rows["feasible"].append(bool(sol.feasible))
+    return {k: np.array(v) for k, v in rows.items()}
+
+
+def _recorded() -> dict[str, np.ndarray]:
+    with np.load(DATA) as data:
+        return {k: data[k] for k in data.files}
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
 def test_steps_equal_the_recorded_0_1_steps(kernel):
-    expected = json.loads(DATA.read_text())
+    expected = _recorded()
     got = record(kernel)
-    assert len(got) == len(expected) == 320
-    bad = [i for i, (a, b) in enumerate(zip(got, expected, strict=True)) if a != b]
-    assert not bad, f"{len(bad)} steps differ from 0.1, first {bad[:5]}: {got[bad[0]]}"
+    assert sorted(got) == sorted(expected)
+    assert len(got["index"]) == len(expected["index"]) == 320
+    for key in ("samples", "costs", "feasible"):
+        assert_close(got[key], expected[key], rtol=RTOL, atol=ATOL, what=f"{kernel}: {key}")
+    changed, ties = index_flips(got["index"], expected["index"], expected["costs"],
+                                rtol=RTOL, atol=ATOL)
+    assert changed.size == 0, f"{kernel}: {changed.size} chosen indices differ, {changed[:5]}"
+    assert ties.size <= MAX_NEAR_TIES, f"{kernel}: {ties.size} near ties flipped"
+    same = got["index"] == expected["index"]
+    assert_close(got["control"][same], expected["control"][same], rtol=RTOL, atol=ATOL,
+                 what=f"{kernel}: control")
 
 
 def test_the_recorded_steps_cover_the_hard_cases():
-    expected = json.loads(DATA.read_text())
-    feasible = [e["feasible"] for e in expected]
+    feasible = _recorded()["feasible"].tolist()
     assert 0 < feasible.count(False) < len(feasible)  # some steps fall back
 
 
 if __name__ == "__main__":  # regenerate (only on purpose: the file pins 0.1's answers)
-    DATA.write_text(json.dumps(record("numpy"), indent=0) + "\n")
+    np.savez_compressed(DATA, **record("numpy"))
+    print(f"wrote {DATA} ({DATA.stat().st_size} bytes)")
