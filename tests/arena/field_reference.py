@@ -1,19 +1,20 @@
-"""Grid distance fields of many obstacle / goal masks, recorded number for number.
+"""Grid distance fields of many obstacle / goal masks, recorded as values.
 
 ``tests/arena/data/field_reference.npz`` holds, for every mask pair of :func:`masks` and every
-``(subdivisions, max_offset)`` of :data:`CONFIGS` that :func:`record` builds, a SHA-256 digest
-of the field's ``values``, ``reachable`` and ``unreachable_value`` bytes, and the full arrays of
-the first :data:`N_FULL` pairs, from the build *before* its compiled search walked fixed
-offsets and its obstacle fill was compiled (issue 16). ``test_field_reference.py`` builds the
-same fields with the current code (compiled and numpy / scipy) and compares them exactly.
-Regenerate only when the field is meant to change::
-
-    python tests/arena/field_reference.py
+``(subdivisions, max_offset)`` of :data:`CONFIGS` that :func:`record` builds, the field's
+``reachable`` mask and ``unreachable_value`` and a *sketch* of its ``values``: ``SKETCHES`` dot
+products with fixed integer weights (:func:`weights`; exact in any arithmetic) and their scales
+``sum |w_i v_i|``, so that a change of any node beyond the tolerance changes a dot product by
+more than the rounding allows (the full values of every field would be ~5 MB); plus the full
+arrays of the first :data:`N_FULL` pairs. The fields are those of the build *before* its compiled
+search walked fixed offsets and its obstacle fill was compiled (issue 16): first recorded as
+SHA-256 digests, re-recorded (``python tests/arena/field_reference.py``) by code that reproduced
+every digest. ``test_field_reference.py`` builds the same fields with the current code (compiled
+and numpy / scipy) and compares them within a stated tolerance.
 """
 
 from __future__ import annotations
 
-import hashlib
 import pathlib
 
 import numpy as np
@@ -24,6 +25,7 @@ CONFIGS = ((8, 4), (4, 2), (6, 3), (8, 2))
 first :data:`N_ALL_CONFIGS`."""
 N_ALL_CONFIGS = 12
 N_FULL = 2
+SKETCHES = 8
 SHAPES = ((5, 8), (4, 6), (7, 9))
 
 # (grid shape, obstacle cells, goal cells, how many)
@@ -55,13 +57,17 @@ def masks() -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]:
     return {s: (np.array(o), np.array(g)) for s, (o, g) in out.items()}
 
 
-def digest(field) -> str:  # noqa: ANN001  (a DistanceField)
-    """SHA-256 of ``values``, ``reachable`` and ``unreachable_value`` (their bytes)."""
-    h = hashlib.sha256()
-    h.update(np.ascontiguousarray(field.values, dtype=np.float64).tobytes())
-    h.update(np.ascontiguousarray(field.reachable, dtype=bool).tobytes())
-    h.update(np.float64(field.unreachable_value).tobytes())
-    return h.hexdigest()
+def weights(n: int) -> np.ndarray:
+    """``(SKETCHES, n)`` integer weights, magnitude 1..1000 and random signs (exact floats)."""
+    g = np.random.default_rng(n)
+    return (g.integers(1, 1001, (SKETCHES, n)) * g.choice([-1, 1], (SKETCHES, n))).astype(float)
+
+
+def sketch(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(W @ v, |W| @ |v|)`` of a field's values ``v`` (flattened) with :func:`weights`."""
+    v = np.ascontiguousarray(values, dtype=np.float64).ravel()
+    w = weights(v.size)
+    return w @ v, np.abs(w) @ np.abs(v)
 
 
 def record(compiled: bool | None = None) -> dict[str, np.ndarray]:
@@ -77,11 +83,14 @@ def record(compiled: bool | None = None) -> dict[str, np.ndarray]:
                                                                       obstacles.shape[0])
             fields = [DistanceField._build(obstacles[i], goals[i], subdivisions=k, max_offset=r,
                                            compiled=compiled) for i in range(n)]
-            out[f"{name}/k{k}_r{r}/digest"] = np.array([digest(f) for f in fields])
+            sketches = [sketch(f.values) for f in fields]
+            out[f"{name}/k{k}_r{r}/sketch"] = np.array([a for a, _ in sketches])
+            out[f"{name}/k{k}_r{r}/scale"] = np.array([b for _, b in sketches])
+            out[f"{name}/k{k}_r{r}/reachable"] = np.array([f.reachable for f in fields])
+            out[f"{name}/k{k}_r{r}/unreachable"] = np.array(
+                [float(f.unreachable_value) for f in fields])
             if shape == (5, 8) and (k, r) == CONFIGS[0]:
                 out[f"{name}/k{k}_r{r}/values"] = np.array([f.values for f in fields[:N_FULL]])
-                out[f"{name}/k{k}_r{r}/reachable"] = np.array(
-                    [f.reachable for f in fields[:N_FULL]])
     return out
 
 

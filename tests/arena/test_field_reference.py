@@ -1,15 +1,38 @@
-"""The grid distance field is, number for number, what it was before its compiled build was sped
-up (the fixture ``data/field_reference.npz``, recorded with the earlier build; see
-``field_reference.py``), and the compiled obstacle fill picks scipy's nearest node."""
+"""The grid distance field is, within a stated tolerance, what it was before its compiled build was
+sped up (the fixture ``data/field_reference.npz``, recorded with the earlier build; see
+``field_reference.py``), and the compiled obstacle fill picks scipy's nearest node.
+
+Tolerance: a field value is a shortest-path sum of at most a few hundred lattice-edge lengths
+(each a correctly rounded constant), bilinear fills and a maximum, so another summation order
+or CPU moves it by at most ~1e-13 relative; every node must agree within ``RTOL = 1e-12`` and
+``ATOL = 1e-12`` (m). The sketches (integer-weighted dot products) must agree within what that
+node tolerance allows plus the dot products' own rounding (``gamma_n = n eps / (1 - n eps)`` of
+``sum |w_i v_i|``, for any summation order, both sides): a node changed by more than that
+fails one of the 8 (a random node by ~1e-7 m: all 8 weights would have to be
+below ~40 of 1000). Masks (obstacles, goals, reachable) exactly.
+"""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from field_reference import CONFIGS, N_FULL, record
+from field_reference import CONFIGS, N_FULL, record, sketch, weights
+from golden import assert_close
 
 from nmpc_gap.arena.distance_field import DistanceField, _fill_obstacles
 from nmpc_gap.arena.lattice_graph import lattice_geometry
+
+pytestmark = pytest.mark.golden
+
+RTOL = ATOL = 1e-12
+
+
+def sketch_bad(got: np.ndarray, want: np.ndarray, scale: np.ndarray, n: int) -> np.ndarray:
+    """Bool ``(fields, SKETCHES)``: sketches further apart than the node tolerance and the
+    rounding of both dot products allow (``scale`` the recorded ``sum |w_i v_i|``)."""
+    gamma = n * np.finfo(float).eps / (1 - n * np.finfo(float).eps)
+    allowed = (RTOL + 2 * gamma) * scale + ATOL * np.abs(weights(n)).sum(axis=1)
+    return ~(np.abs(got - want) <= allowed)
 
 
 @pytest.fixture(scope="module")
@@ -28,11 +51,33 @@ def test_fields_equal_the_recorded_build(compiled, reference):
     assert sorted(got) == sorted(reference)
     for key, expected in reference.items():
         assert got[key].shape == expected.shape, key
-        if key.endswith("/digest"):
-            bad = np.flatnonzero(got[key] != expected)
+        if key.endswith("/sketch"):
+            n = int(np.prod(reference[key[:-len("sketch")] + "reachable"].shape[1:]))
+            bad = np.flatnonzero(np.any(sketch_bad(got[key], expected,
+                                                   reference[key[:-len("sketch")] + "scale"],
+                                                   n), axis=1))
             assert bad.size == 0, f"{key}: {bad.size} fields differ, first mask {bad[:1]}"
-        else:
-            assert np.array_equal(got[key], expected), key
+        elif key.endswith("/scale"):
+            n = int(np.prod(reference[key[:-len("scale")] + "reachable"].shape[1:]))
+            gamma = n * np.finfo(float).eps / (1 - n * np.finfo(float).eps)
+            assert_close(got[key], expected, rtol=RTOL + 2 * gamma, atol=ATOL * 1000 * n,
+                         what=key)
+        else:  # masks exactly, full values and the unreachable constant within the tolerance
+            assert_close(got[key], expected, rtol=RTOL, atol=ATOL, what=key)
+
+
+def test_a_sketch_catches_one_changed_node(reference):
+    """A single node moved by 1e-7 m fails the sketch comparison, wherever it is."""
+    values = reference["5x8/k8_r4/values"][0]
+    want, scale = sketch(values)
+    rng = np.random.default_rng(3)
+    for node in rng.choice(values.size, 50, replace=False):
+        changed = values.copy().ravel()
+        changed[node] += 1e-7
+        got, _ = sketch(changed)
+        assert sketch_bad(got[None], want[None], scale[None], values.size).any(), node
+    assert not sketch_bad(sketch(values * (1 + 1e-14))[0][None], want[None], scale[None],
+                          values.size).any()
 
 
 def test_reference_covers_squeezes_unreachable_goals_and_every_config(reference):
@@ -41,7 +86,7 @@ def test_reference_covers_squeezes_unreachable_goals_and_every_config(reference)
     obstacles = reference["5x8/obstacles"]
     assert obstacles.shape[0] > 200 and reference["5x8/k8_r4/values"].shape[0] == N_FULL
     for k, r in CONFIGS:
-        assert f"4x6/k{k}_r{r}/digest" in reference and f"7x9/k{k}_r{r}/digest" in reference
+        assert f"4x6/k{k}_r{r}/sketch" in reference and f"7x9/k{k}_r{r}/sketch" in reference
     fields = [DistanceField._build(obstacles[i], reference["5x8/goals"][i], subdivisions=8,
                                    max_offset=4) for i in range(40)]
     # free nodes with no path to a goal hold the unreachable constant
