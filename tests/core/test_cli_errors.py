@@ -108,19 +108,91 @@ def _shared_dir() -> Iterator[Path]:
         yield d
     finally:
         for p in d.rglob("*"):
-            p.chmod(0o755 if p.is_dir() else 0o644)
+            if not p.is_symlink():
+                p.chmod(0o755 if p.is_dir() else 0o644)
         shutil.rmtree(d)
 
 
+def _world_readable(path: Path) -> bool:
+    """Every folder above ``path`` lets others through and ``path`` lets them read."""
+    path = path.resolve()
+    return all(p.stat().st_mode & 0o001 for p in path.parents) and bool(
+        path.stat().st_mode & (0o005 if path.is_dir() else 0o004))
+
+
+def _hardlink_tree(src: Path, dst: Path) -> None:
+    """``src`` as hard links under ``dst`` (no copy of the data; the files keep their modes);
+    setuptools' editable-install hooks, which point back into the clone, are left out."""
+    def link(s: str, d: str) -> None:
+        os.link(s, d)
+
+    shutil.copytree(src, dst, copy_function=link, symlinks=True,
+                    ignore=shutil.ignore_patterns("__editable__*", "__pycache__"))
+    for p in [dst, *dst.rglob("*")]:
+        if p.is_dir() and not p.is_symlink():
+            p.chmod(0o755)
+
+
+def _readable_install(d: Path) -> list[str]:
+    """How user nobody runs this package's CLI from ``d``, wherever the clone sits.
+
+    The package (its sources, as imported here: an editable install maps subpackages to other
+    folders) is copied into ``d/pkg``; every site folder on ``sys.path`` that others cannot
+    read (a ``.venv`` inside a 0700 clone) is hard-linked into ``d``. Skips, naming the folder,
+    when that cannot be done (hard links across file systems).
+    """
+    import nmpc_gap.calibration
+    import nmpc_gap.commands.main
+    import nmpc_gap.envs  # noqa: F401
+
+    pkg = d / "pkg"
+    for name, module in sorted(sys.modules.items()):
+        if (name == "nmpc_gap" or name.startswith("nmpc_gap.")) and hasattr(module, "__path__"):
+            dest = pkg.joinpath(*name.split("."))
+            if not dest.exists():
+                shutil.copytree(Path(list(module.__path__)[0]), dest,
+                                ignore=shutil.ignore_patterns("__pycache__"))
+    stdlib = Path(os.__file__).resolve().parent
+    sites: list[str] = []
+    for i, entry in enumerate(sys.path):
+        path = Path(entry or ".").resolve()
+        if not path.is_dir() or path == stdlib or stdlib in path.parents and (
+                "site-packages" not in path.parts):
+            continue
+        if (path / "nmpc_gap").is_dir() and path == Path(__file__).resolve().parents[2]:
+            continue  # the clone itself: the package is in d/pkg
+        if _world_readable(path):
+            sites.append(str(path))
+            continue
+        try:
+            _hardlink_tree(path, d / f"site{i}")
+        except OSError as exc:
+            pytest.skip(f"{path} cannot be read by user nobody, nor hard-linked into {d}: {exc}")
+        sites.append(str(d / f"site{i}"))
+    for p in [pkg, *pkg.rglob("*")]:
+        p.chmod(0o755 if p.is_dir() else 0o644)
+    boot = ("import runpy, site, sys\n"
+            f"for p in {sites!r}:\n    site.addsitedir(p)\n"
+            f"sys.path.insert(0, {str(pkg)!r})\n"
+            "sys.argv[0] = 'nmpc-gap'\n"
+            "runpy.run_module('nmpc_gap', run_name='__main__', alter_sys=True)\n")
+    (d / "boot.py").write_text(boot)
+    (d / "boot.py").chmod(0o644)
+    return [os.path.realpath(sys.executable), "-s", str(d / "boot.py")]
+
+
 def _cli_without_privileges(argv: list[str], cwd: Path) -> subprocess.CompletedProcess[str]:
-    """``python -m nmpc_gap ARGV`` as user nobody when we are root (with ``setpriv``)."""
-    cmd = [sys.executable, "-m", "nmpc_gap", *argv]
+    """``nmpc-gap ARGV`` as user nobody when we are root (with ``setpriv``), from a copy of the
+    package in ``cwd`` (see :func:`_readable_install`)."""
+    cmd = [*_readable_install(cwd), *argv] if not (cwd / "boot.py").exists() else [
+        os.path.realpath(sys.executable), "-s", str(cwd / "boot.py"), *argv]
     if os.geteuid() == 0:
         setpriv = shutil.which("setpriv")
         if setpriv is None:
             pytest.skip("running as root without setpriv: permissions cannot be tested")
         cmd = [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups", *cmd]
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cwd / "numba")}
+    env.pop("PYTHONPATH", None)
     return subprocess.run(cmd, capture_output=True, text=True, timeout=120, cwd=cwd, env=env)
 
 
