@@ -25,16 +25,21 @@ certificate as an uninterrupted one.
 The chain catches mistakes and partial edits, but the format is public: a deliberate edit can
 recompute every hash. Resuming therefore also recomputes a few finished environments chosen at
 random from the operating system's entropy (:meth:`Checkpoint.spot_check`; the forger cannot
-know which) and refuses the checkpoint unless their records are reproduced exactly. An edit of
-every record (e.g. every gap set to 0) is always caught; an edit of ``m`` of ``R`` records is
-caught with probability ``1 - C(R - m, k) / C(R, k)`` for ``k`` = :data:`SPOT_CHECKS` checks
-(about ``k m / R``; 3/459 for a single edited record of the paper's run).
+know which) and refuses the checkpoint unless their records are reproduced: strings, booleans,
+integers and the structure exactly, floats within :data:`SPOT_RTOL` / :data:`SPOT_ATOL` (on the
+machine that wrote the checkpoint they come out bit for bit; another CPU's SIMD kernels, e.g.
+a resume on another machine or a Dask worker with another CPU, round sin/cos/exp differently in
+the last bit). An edit of every record (e.g. every gap set to 0) is always caught; an edit of
+``m`` of ``R`` records is caught with probability ``1 - C(R - m, k) / C(R, k)`` for ``k`` =
+:data:`SPOT_CHECKS` checks (about ``k m / R``; 3/459 for a single edited record of the paper's
+run).
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import random
 import warnings
@@ -44,8 +49,8 @@ from typing import Any
 
 from nmpc_gap.mpc.certificate import diff_configs
 
-__all__ = ["Checkpoint", "CheckpointError", "canonical_json", "key_hash", "line_digest",
-           "SPOT_CHECKS"]
+__all__ = ["Checkpoint", "CheckpointError", "canonical_json", "differing_fields", "key_hash",
+           "line_digest", "SPOT_ATOL", "SPOT_CHECKS", "SPOT_RTOL"]
 
 KIND = "nmpc_gap.calibration.checkpoint"
 FORMAT = 2
@@ -53,6 +58,17 @@ SPOT_CHECKS = 3
 """Finished environments recomputed on resume (:meth:`Checkpoint.spot_check`)."""
 UNCHECKED_FIELDS = ("seconds",)
 """Record fields that differ between two computations of one environment (wall clock)."""
+SPOT_RTOL = 1e-9
+SPOT_ATOL = 1e-12
+"""How far a recomputed float may be from its record (``|new - old| <= atol + rtol |old|``).
+
+A record is a few thousand cost evaluations, a local search and a few IPOPT solves: another
+CPU's last-bit differences (numpy's SIMD ``sin``/``cos``/``exp`` differ by a few ulp between
+AVX-512, AVX2 and the x86-64-v2 baseline) move its floats by ~1e-15 relative, far inside
+``1e-9``, while an edit that matters to a certificate (a gap changed, by a forger or another
+version of the code) moves them by far more. Integers (iteration and evaluation counts),
+strings (which search found the reference) and booleans must match exactly: they change only at
+a near tie of the recorded search, and such a checkpoint is refused (start without resume)."""
 
 
 class CheckpointError(ValueError):
@@ -73,6 +89,31 @@ def line_digest(previous: str, indices: list[int], records: list[dict[str, Any]]
     """The chained hash of a batch line (module docstring)."""
     text = canonical_json({"previous": previous, "indices": indices, "records": records})
     return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _same(old: Any, new: Any, rtol: float, atol: float) -> bool:
+    """JSON values equal: structure, strings, booleans and integers exactly, floats within
+    ``atol + rtol |old|`` (an integral float may be written as an int by another encoder)."""
+    if isinstance(old, dict):
+        return (isinstance(new, dict) and old.keys() == new.keys()
+                and all(_same(old[k], new[k], rtol, atol) for k in old))
+    if isinstance(old, list):
+        return (isinstance(new, list) and len(old) == len(new)
+                and all(_same(a, b, rtol, atol) for a, b in zip(old, new, strict=True)))
+    if isinstance(old, float) or isinstance(new, float):
+        if isinstance(old, bool) or isinstance(new, bool) or not (
+                isinstance(old, int | float) and isinstance(new, int | float)):
+            return False
+        return old == new or math.isclose(new, old, rel_tol=rtol, abs_tol=atol)
+    return type(old) is type(new) and old == new
+
+
+def differing_fields(old: dict[str, Any], new: dict[str, Any], *, rtol: float = SPOT_RTOL,
+                     atol: float = SPOT_ATOL) -> list[str]:
+    """The top-level fields where two records differ beyond :data:`SPOT_RTOL` /
+    :data:`SPOT_ATOL` (see :func:`_same`), sorted."""
+    return sorted(k for k in old.keys() | new.keys()
+                  if k not in old or k not in new or not _same(old[k], new[k], rtol, atol))
 
 
 def _comparable(record: dict[str, Any]) -> dict[str, Any]:
@@ -209,7 +250,8 @@ class Checkpoint:
     # ------------------------------------------------------------------ spot check
     def spot_check(self, recompute: Callable[[list[int]], list[dict[str, Any]]], *,
                    n: int = SPOT_CHECKS, rng: random.Random | None = None) -> list[int]:
-        """Recompute ``n`` finished environments; refuse the checkpoint if a record differs.
+        """Recompute ``n`` finished environments; refuse the checkpoint if a record differs
+        (floats beyond :data:`SPOT_RTOL` / :data:`SPOT_ATOL`, anything else at all).
 
         ``recompute(indices)`` returns their records. The environments are drawn among the
         successful records by ``rng`` (default: the operating system's entropy, so the choice
@@ -222,12 +264,13 @@ class Checkpoint:
         chosen = sorted((rng or random.SystemRandom()).sample(done, min(n, len(done))))
         for i, fresh in zip(chosen, recompute(chosen), strict=True):
             old, new = _comparable(self.records[i]), _comparable(fresh)
-            if old != new:
-                fields = sorted(k for k in old.keys() | new.keys() if old.get(k) != new.get(k))
+            fields = differing_fields(old, new)
+            if fields:
                 show = "gap" if "gap" in fields else fields[0]
                 raise CheckpointError(
                     f"checkpoint {self.path}: spot check failed: environment {i}, recomputed, "
-                    f"differs from its record in {fields} ({show}: checkpoint "
+                    f"differs from its record in {fields} beyond rtol={SPOT_RTOL:g}, "
+                    f"atol={SPOT_ATOL:g} ({show}: checkpoint "
                     f"{old.get(show)!r:.80}, recomputed {new.get(show)!r:.80}); the checkpoint "
                     "was edited or written by other code. Start afresh (without resume).")
         self.spot_checked = chosen
