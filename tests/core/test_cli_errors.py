@@ -107,9 +107,13 @@ def _shared_dir() -> Iterator[Path]:
         d.chmod(0o755)
         yield d
     finally:
-        for p in d.rglob("*"):
-            if not p.is_symlink():
-                p.chmod(0o755 if p.is_dir() else 0o644)
+        for p in d.rglob("*"):  # not the hard links: their modes are the originals'
+            if p.is_symlink():
+                continue
+            if p.is_dir():
+                p.chmod(0o755)
+            elif p.stat().st_nlink == 1:
+                p.chmod(0o644)
         shutil.rmtree(d)
 
 
