@@ -26,6 +26,7 @@ import pytest
 
 from nmpc_gap._version import __version__
 
+pytestmark = pytest.mark.golden
 RTOL, ATOL = 1e-9, 1e-12
 FIXTURE = json.loads(ref.FIXTURE.read_text())
 ADDED = {"reference.closed_loop": {"weighting": "episode"}}
