@@ -42,10 +42,11 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from nmpc_gap.calibration.files import FileLock
 from nmpc_gap.mpc.certificate import diff_configs
 
 __all__ = ["Checkpoint", "CheckpointError", "canonical_json", "key_hash", "line_digest",
-           "SPOT_CHECKS"]
+           "SPOT_CHECKS", "open_checkpoint", "lock_path"]
 
 KIND = "nmpc_gap.calibration.checkpoint"
 FORMAT = 2
@@ -236,5 +237,40 @@ class Checkpoint:
     def __len__(self) -> int:
         return len(self.records)
 
+    def close(self) -> None:
+        """Release the checkpoint's lock (:func:`open_checkpoint`); idempotent."""
+        lock = getattr(self, "lock", None)
+        if lock is not None:
+            lock.release()
+
     def __repr__(self) -> str:
         return f"Checkpoint({str(self.path)!r}, {len(self)}/{self.n_environments} environments)"
+
+
+def lock_path(path: str | os.PathLike[str]) -> Path:
+    """The lock file of checkpoint ``path`` (``.NAME.lock`` beside it)."""
+    p = Path(path)
+    return p.with_name(f".{p.name}.lock")
+
+
+def open_checkpoint(path: str | os.PathLike[str], key: dict[str, Any], n_environments: int,
+                    *, resume: bool) -> Checkpoint:
+    """Lock checkpoint ``path`` for this run, delete it unless ``resume``, and open it.
+
+    The exclusive lock (:class:`~nmpc_gap.calibration.files.FileLock`) is taken *before* the
+    old file is deleted, so a second run on one checkpoint is refused
+    (:class:`~nmpc_gap.calibration.files.RunLockedError`) instead of deleting or interleaving
+    the first run's batches; it is held until :meth:`Checkpoint.close` (or the object's end).
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    lock = FileLock(lock_path(p), f"checkpoint {p}")
+    try:
+        if not resume and p.exists():
+            p.unlink()
+        ckpt = Checkpoint(p, key, n_environments)
+    except BaseException:
+        lock.release()
+        raise
+    ckpt.lock = lock
+    return ckpt

@@ -21,13 +21,12 @@ import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor
 from concurrent.futures.process import BrokenProcessPool
-from pathlib import Path
 from typing import Any, Unpack
 
 import numpy as np
 
 from nmpc_gap.calibration.aggregate import build_certificates
-from nmpc_gap.calibration.checkpoint import Checkpoint, key_hash
+from nmpc_gap.calibration.checkpoint import Checkpoint, key_hash, open_checkpoint
 from nmpc_gap.calibration.environments import run_environments
 from nmpc_gap.calibration.executors import (
     POOL_RETRIES,
@@ -74,10 +73,7 @@ def _open_checkpoint(spec: RunSpec, checkpoint: str | os.PathLike[str] | None,
                      resume: bool) -> Checkpoint | None:
     if checkpoint is None:
         return None
-    path = Path(checkpoint)
-    if not resume and path.exists():
-        path.unlink()
-    return Checkpoint(path, spec.key(), spec.n_environments)
+    return open_checkpoint(checkpoint, spec.key(), spec.n_environments, resume=resume)
 
 
 def _timing(spec: RunSpec, results: dict[int, dict[str, Any]], todo: list[int], n_done: int,

@@ -11,9 +11,13 @@ interface. One argument, ``workers``, says where (the scipy convention):
   its workers are forked (so a plain script needs no ``if __name__ == "__main__"`` guard) right
   when the pool is opened, before any progress-bar thread exists; elsewhere they are spawned
   (the guard is then required, as for any process pool). Workers ignore SIGINT, so Ctrl-C is
-  handled once, by the parent, which cancels queued batches and terminates the workers. A
-  worker that dies (killed, out of memory) breaks the pool; the driver re-runs the unfinished
-  batches on a fresh pool, at most :data:`POOL_RETRIES` times, then raises
+  handled once, by the parent, which cancels queued batches and terminates the workers; while
+  a pool made here is open, SIGTERM and SIGHUP do the same (:func:`interrupt_on_signals`,
+  unless the program installed its own handler). No orphans: each worker runs in its own
+  process group (a terminal's Ctrl-C reaches the parent only) and dies with its parent even
+  after a SIGKILL (``PR_SET_PDEATHSIG`` on Linux, and a thread that polls the parent's pid
+  everywhere). A worker that dies (killed, out of memory) breaks the pool; the driver re-runs
+  the unfinished batches on a fresh pool, at most :data:`POOL_RETRIES` times, then raises
   :class:`WorkerCrashError`;
 * ``workers=<Executor>``: any executor you own (a process pool,
   ``dask.distributed.Client(...).get_executor()``, :class:`DaskExecutor`, an MPI pool ...); it
@@ -35,6 +39,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from typing import Any
@@ -45,6 +50,8 @@ __all__ = [
     "CPU_OVERSUBSCRIPTION",
     "POOL_RETRIES",
     "WorkerCrashError",
+    "Terminated",
+    "interrupt_on_signals",
     "available_cpus",
     "load_average",
     "resolve_workers",
@@ -70,6 +77,68 @@ class WorkerCrashError(ChildProcessError):
 
     Finished batches were handed on (checkpointed) before; the message says how to resume.
     """
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM / SIGHUP received during a run (handled like Ctrl-C; ``signum`` says which)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(f"signal {signal.Signals(signum).name}")
+        self.signum = signum
+
+
+_STOP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
+
+
+def _raise_terminated(signum: int, frame: Any) -> None:
+    raise Terminated(signum)
+
+
+@contextlib.contextmanager
+def interrupt_on_signals(*, force: bool = False) -> Iterator[None]:
+    """For the block, SIGTERM and SIGHUP raise :class:`Terminated` in the main thread, so the
+    run stops as on Ctrl-C (queued batches cancelled, the pool's workers terminated, finished
+    batches kept). A handler the program set itself is left alone unless ``force``; off the
+    main thread this does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = {}
+    for sig in _STOP_SIGNALS:
+        current = signal.getsignal(sig)
+        if force or current in (signal.SIG_DFL, None):
+            saved[sig] = current
+            signal.signal(sig, _raise_terminated)
+    try:
+        yield
+    finally:
+        for sig, old in saved.items():
+            signal.signal(sig, old if old is not None else signal.SIG_DFL)
+
+
+def _die_with_parent(parent: int) -> None:
+    """In a worker: end this process when ``parent`` dies (even by SIGKILL)."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            pr_set_pdeathsig = 1
+            libc.prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0)
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while True:
+            time.sleep(PARENT_POLL_SECONDS)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="nmpc-gap-parent-watchdog", daemon=True).start()
+
+
+PARENT_POLL_SECONDS = 1.0
+"""How often a worker checks that its parent is alive (the fallback of PR_SET_PDEATHSIG)."""
 
 
 def available_cpus() -> int:
@@ -112,9 +181,14 @@ def worker_count(workers: int | Executor | None) -> int:
     return 0 if isinstance(workers, Executor) else resolve_workers(workers)
 
 
-def _worker_init() -> None:
+def _worker_init(parent: int) -> None:
     # the parent handles Ctrl-C (cancels, checkpoints, terminates us); one thread per worker
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for sig in _STOP_SIGNALS:  # not the parent's interrupt_on_signals handler
+        signal.signal(sig, signal.SIG_DFL)
+    with contextlib.suppress(OSError, AttributeError):
+        os.setpgid(0, 0)  # own process group: a terminal's Ctrl-C goes to the parent only
+    _die_with_parent(parent)
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
 
@@ -126,7 +200,8 @@ def _noop() -> None:
 def _pool(n: int) -> ProcessPoolExecutor:
     method = "fork" if sys.platform.startswith("linux") else "spawn"
     ctx = multiprocessing.get_context(method)
-    pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init)
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init,
+                               initargs=(os.getpid(),))
     # a fork-context pool forks all its workers at the first submit: do it now, while this
     # process has no extra threads (tqdm's monitor, the pool's own manager thread)
     pool.submit(_noop).result()
@@ -164,7 +239,8 @@ def open_executor(workers: int | Executor | None = None, *, n_batches: int | Non
     pool = _pool(n)
     capped = "" if n == requested else f", {requested} requested"
     try:
-        yield pool, f"process pool ({n} workers{capped})"
+        with interrupt_on_signals():
+            yield pool, f"process pool ({n} workers{capped})"
     except BaseException:
         _terminate_pool(pool)
         raise

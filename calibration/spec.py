@@ -156,8 +156,9 @@ class RunSpec:
             raise ValueError(f"kind must be 'calibration' or 'validation', got {self.kind!r}")
         if self.states not in STATES:
             raise ValueError(f"states must be one of {STATES}, got {self.states!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or \
+                not 0 <= self.seed < 2**63:  # stored as int64 (gaps.npz, checkpoint)
+            raise ValueError(f"seed must be an integer in [0, 2**63), got {self.seed!r:.40}")
         check_positive_int("n_environments", self.n_environments)
         if self.n_environments >= VALIDATION_KEY:
             raise ValueError(f"n_environments must be < 2**31, got {self.n_environments}")

@@ -122,7 +122,7 @@ def _gaps_panel(ax: Any, run: Any) -> None:
     bounds = [run.certificates[n].bound for n in run.spec.n_samples]
     lo = max(float(pos.min()) if pos.size else 1e-6, 1e-9) / 1.5
     hi = max(float(finite.max()) if finite.size else 1e-3, *bounds) * 1.3
-    edges = np.geomspace(lo, hi, 40)
+    edges = np.geomspace(lo, max(hi, 10 * lo), 40)  # every gap 0: hi would be 0
     top = 1.0
     for k, n in enumerate(run.spec.n_samples):
         c = run.certificates[n]

@@ -263,6 +263,27 @@ def _result(cert: CalibrationCertificate, k: int, spec: RunSpec,
     )
 
 
+def _check_one_run(certs: Sequence[CalibrationCertificate]) -> None:
+    """Certificates validated together must come from one calibration run: one per N_p, the
+    same seed, environments and states (else results keyed by N_p would drop one)."""
+    first = certs[0]
+    seen: dict[int, int] = {}
+    for j, c in enumerate(certs):
+        if c.n_samples in seen:
+            raise ValueError(f"certificates {seen[c.n_samples] + 1} and {j + 1} are both for "
+                             f"N_p = {c.n_samples}: certificates validated together must come "
+                             "from one run, one per N_p (validate them one at a time)")
+        seen[c.n_samples] = j
+        run, first_run = ((c.seed, c.n_environments + c.failures, c.states),
+                          (first.seed, first.n_environments + first.failures, first.states))
+        if run != first_run:
+            raise ValueError(f"certificate {j + 1} (N_p = {c.n_samples}: seed {run[0]}, "
+                             f"R = {run[1]}, states {run[2]}) is not from the run of "
+                             f"certificate 1 (seed {first_run[0]}, R = {first_run[1]}, states "
+                             f"{first_run[2]}): validate certificates of different runs one "
+                             "at a time")
+
+
 def validate_many(
     certificates: Sequence[CertificateSource],
     n_environments: int = 50_000,
@@ -281,6 +302,7 @@ def validate_many(
     certs = [_load(c, key) for c in certificates]
     if not certs:
         raise ValueError("certificates must not be empty")
+    _check_one_run(certs)
     level = check_probability("interval_level", settings["interval_level"], high_open=True)
     _, execution = split_options(dict(options), "validate_many", spec=False)
     spec = spec_from_certificates(certs, n_environments, seed=settings["seed"],

@@ -39,6 +39,7 @@ The same problem as a generic :class:`~nmpc_gap.SamplingMPC`: :mod:`.waypoint_sa
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -67,6 +68,7 @@ from nmpc_gap.certify.percentile import result_at, result_from_costs, select_bes
 from nmpc_gap.mpc.certificate import CalibrationCertificate, KeySource, config_hash
 from nmpc_gap.mpc.family import check_attachable
 from nmpc_gap.mpc.solution import MPCSolution
+from nmpc_gap.mpc.trust import UntrustedCertificateWarning, check_trust
 
 __all__ = [
     "MPCConfig",
@@ -136,7 +138,8 @@ class PercentileMPC:
         return config_hash(self.configuration())
 
     def attach(self, certificate: CalibrationCertificate | str | os.PathLike[str], *,
-               verify_key: KeySource | None = None, family: Any = None) -> None:
+               verify_key: KeySource | None = None, family: Any = None,
+               require_signature: bool = False) -> None:
         """Attach a calibration certificate (object or JSON path); refuse a mismatched one.
 
         A path is loaded with every check of :mod:`nmpc_gap.mpc.certificate` (recomputed
@@ -145,8 +148,12 @@ class PercentileMPC:
         or HMAC secret bytes) the certificate must carry a signature that verifies. With
         ``family`` (e.g. ``ArenaFamily()``) the certificate must also name that family
         (:func:`nmpc_gap.mpc.family.check_family`); one made for another family is refused.
+        A certificate loaded from a file whose signature did not verify under a key warns
+        (:class:`~nmpc_gap.mpc.trust.UntrustedCertificateWarning`); ``require_signature=True``
+        refuses it instead.
         """
-        cert = CalibrationCertificate.for_attach(certificate, verify_key=verify_key)
+        cert = CalibrationCertificate.for_attach(certificate, verify_key=verify_key,
+                                                 require_signature=require_signature)
         check_attachable(cert, family, n_samples=self.config.n_samples,
                          horizon=self.config.horizon, configuration=self.configuration())
         self.certificate = cert
@@ -160,15 +167,21 @@ class PercentileMPC:
         rng: Any = None,
         kernel: str = "auto",
         verify_key: KeySource | None = None,
+        require_signature: bool = False,
     ) -> PercentileMPC:
         """Controller configured as the certificate says (checked as :meth:`attach` does;
-        ``verify_key``: the signature must verify)."""
+        ``verify_key``: the signature must verify). The certificate's ``config`` sets the
+        controller, so without a verified signature this warns, and with
+        ``require_signature=True`` refuses (:mod:`nmpc_gap.mpc.trust`)."""
         cert = CalibrationCertificate.from_json(path, verify_key=verify_key)
+        check_trust(cert, require_signature=require_signature)
         cfg = MPCConfig.from_dict(cert.config["mpc"])
         params = {k: v for k, v in cert.config["scene_distribution"].items() if k != "kind"}
         dist = scene_distribution or SceneDistribution(**params)
         mpc = cls(config=cfg, scene_distribution=dist, rng=rng, kernel=kernel)
-        mpc.attach(cert)
+        with warnings.catch_warnings():  # warned (once) above
+            warnings.simplefilter("ignore", UntrustedCertificateWarning)
+            mpc.attach(cert)
         return mpc
 
     def __getstate__(self) -> dict[str, Any]:

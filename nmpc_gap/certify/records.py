@@ -30,6 +30,7 @@ import math
 import numbers
 import os
 import pathlib
+import stat
 import types
 import typing
 from collections.abc import Mapping
@@ -46,7 +47,21 @@ __all__ = [
     "trusted",
     "json_source_path",
     "read_json_file",
+    "read_regular_file",
+    "check_regular_file",
+    "parse_json",
+    "check_json_values",
+    "MAX_JSON_BYTES",
+    "MAX_JSON_DEPTH",
+    "MAX_INT_DIGITS",
 ]
+
+MAX_JSON_BYTES = 64 * 2**20
+"""Largest certificate / record file read (64 MiB; a 459-environment certificate is ~10 kB)."""
+MAX_JSON_DEPTH = 64
+"""Deepest nesting of lists and objects accepted in a record (certificates use about 5)."""
+MAX_INT_DIGITS = 40
+"""Most decimal digits of an integer in a record (a 64-bit seed has 20)."""
 
 C = TypeVar("C", bound="SerializableCertificate")
 T = TypeVar("T")
@@ -165,6 +180,7 @@ class SerializableCertificate:
         """Raise :class:`CertificateError` unless ``data`` is a valid dict of this kind."""
         if not isinstance(data, dict):
             raise CertificateError(f"{cls.__name__}: expected a dict, got {type(data).__name__}")
+        check_json_values(data, cls.__name__)
         kind = data.get("kind")
         if kind != cls.KIND:
             raise CertificateError(f"{cls.__name__}: kind must be {cls.KIND!r}, got {kind!r}")
@@ -235,11 +251,7 @@ class SerializableCertificate:
         """Load from JSON text (what :meth:`to_json` returns)."""
         if not isinstance(text, str):
             raise TypeError(f"text must be a str, got {type(text).__name__}")
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise CertificateError(f"{cls.__name__}: not valid JSON ({exc})") from exc
-        return cls.from_dict(data)
+        return cls.from_dict(parse_json(text, cls.__name__))
 
 
 def json_source_path(source: str | os.PathLike[str]) -> pathlib.Path | None:
@@ -261,23 +273,131 @@ def json_source_path(source: str | os.PathLike[str]) -> pathlib.Path | None:
         return None
 
 
+def read_regular_file(path: str | os.PathLike[str], what: str, max_bytes: int) -> bytes:
+    """The bytes of ``path``, which must be a regular file of at most ``max_bytes``.
+
+    Opened without blocking (a FIFO, a device or a socket is refused, never waited on) and read
+    no further than ``max_bytes + 1``: ``/dev/zero`` or a huge file is refused by size, not read
+    until memory runs out. Errors name ``what`` and the file.
+    """
+    p = pathlib.Path(path)
+    try:
+        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_NOCTTY", 0))
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{what}: no such file: {p}") from None
+    except IsADirectoryError:
+        raise IsADirectoryError(f"{what}: {p} is a directory, not a file") from None
+    except OSError as exc:
+        raise OSError(exc.errno, f"{what}: cannot open {p} ({exc.strerror or exc})") from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise IsADirectoryError(f"{what}: {p} is a directory, not a file")
+        if not stat.S_ISREG(st.st_mode):
+            raise ValueError(f"{what}: {p} is not a regular file (a FIFO, device or socket); "
+                             "refused without reading it")
+        if st.st_size > max_bytes:
+            raise ValueError(f"{what}: {p} is {st.st_size} bytes, more than the {max_bytes} "
+                             "accepted")
+        chunks, size = [], 0
+        while size <= max_bytes:
+            chunk = os.read(fd, min(1 << 20, max_bytes + 1 - size))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            size += len(chunk)
+    finally:
+        os.close(fd)
+    if size > max_bytes:
+        raise ValueError(f"{what}: {p} holds more than {max_bytes} bytes (it grew while read)")
+    return b"".join(chunks)
+
+
+def check_regular_file(path: str | os.PathLike[str], what: str, max_bytes: int) -> None:
+    """Raise unless ``path`` is a regular file of at most ``max_bytes`` (``stat`` only: a FIFO
+    is refused without being opened)."""
+    p = pathlib.Path(path)
+    try:
+        st = os.stat(p)
+    except OSError as exc:
+        raise CertificateError(f"{what}: cannot read {p} ({exc.strerror or exc})") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise CertificateError(f"{what}: {p} is not a regular file (a FIFO, device, socket or "
+                               "directory); refused without reading it")
+    if st.st_size > max_bytes:
+        raise CertificateError(f"{what}: {p} is {st.st_size} bytes, more than the {max_bytes} "
+                               "accepted")
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in pairs:
+        if k in out:
+            raise CertificateError(f"duplicate key {k!r} in a JSON object (a reader keeping "
+                                   "the first value would see another record than one keeping "
+                                   "the last): refused")
+        out[k] = v
+    return out
+
+
+def check_json_values(data: Any, what: str = "record") -> None:
+    """Refuse nesting deeper than :data:`MAX_JSON_DEPTH` and integers of more than
+    :data:`MAX_INT_DIGITS` digits, naming the field (iterative: no recursion limit)."""
+    limit = 10 ** MAX_INT_DIGITS
+    stack: list[tuple[Any, str, int]] = [(data, "", 0)]
+    while stack:
+        obj, where, depth = stack.pop()
+        if depth > MAX_JSON_DEPTH:
+            raise CertificateError(f"{what}: nested deeper than {MAX_JSON_DEPTH} levels at "
+                                   f"{where or 'the top'}: refused")
+        if isinstance(obj, dict):
+            stack.extend((v, f"{where}.{k}" if where else str(k), depth + 1)
+                         for k, v in obj.items())
+        elif isinstance(obj, (list, tuple)):
+            stack.extend((v, f"{where}[{i}]", depth + 1) for i, v in enumerate(obj))
+        elif isinstance(obj, int) and not isinstance(obj, bool) and abs(obj) >= limit:
+            raise CertificateError(f"{what}: field {where or '(top)'!r} is an integer of "
+                                   f"{len(str(abs(obj)))} digits (at most {MAX_INT_DIGITS}): "
+                                   "refused")
+
+
+def parse_json(text: str, what: str = "record", source: Any = None) -> Any:
+    """``json.loads`` that refuses duplicate keys, deep nesting and huge integers by name
+    (``source``: the file, named in the messages)."""
+    where = f"{what}: {source} is" if source is not None else f"{what}:"
+    try:
+        data = json.loads(text, object_pairs_hook=_no_duplicates)
+    except CertificateError as exc:
+        raise CertificateError(f"{where} refused: {exc}") from None
+    except RecursionError:
+        raise CertificateError(f"{where} JSON nested too deeply (more than {MAX_JSON_DEPTH} "
+                               "levels are accepted): refused") from None
+    except ValueError as exc:  # JSONDecodeError, or an integer beyond Python's digit limit
+        raise CertificateError(f"{where} not valid JSON ({exc})") from None
+    try:
+        check_json_values(data, what)
+    except CertificateError as exc:
+        raise CertificateError(str(exc) if source is None else f"{source}: {exc}") from None
+    return data
+
+
 def read_json_file(path: str | os.PathLike[str], what: str = "record") -> Any:
-    """Parse the JSON file ``path``; every failure names the file (``what`` is the reader)."""
+    """Parse the JSON file ``path``; every failure names the file (``what`` is the reader).
+
+    The file must be a regular file of at most :data:`MAX_JSON_BYTES`; duplicate keys, deep
+    nesting and huge integers are refused (:func:`parse_json`)."""
     p = pathlib.Path(path)
     if not p.exists():
         raise FileNotFoundError(f"certificate file not found: {p}")
     if p.is_dir():
         raise IsADirectoryError(f"{what}: {p} is a directory, not a JSON file")
-    raw = p.read_bytes()
+    raw = read_regular_file(p, what, MAX_JSON_BYTES)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise CertificateError(f"{what}: {p} is not a JSON text file (not UTF-8: byte "
                                f"{raw[exc.start]:#04x} at offset {exc.start})") from None
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise CertificateError(f"{what}: {p} is not valid JSON ({exc})") from None
+    return parse_json(text, what, p)
 
 
 def field_defaults(cls: type) -> dict[str, Any]:

@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Any
 
 from nmpc_gap.commands.checks import add_problem_arg
 from nmpc_gap.commands.family_arg import add_family_arg, family_from_args, reference_from_args
+from nmpc_gap.commands.guard import output_lock, sigterm_as_interrupt
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from nmpc_gap.calibration.ranks import RankChoice
@@ -119,11 +120,21 @@ def check_arguments(args: argparse.Namespace) -> RankChoice:
     the resolved ``(R, rank)``."""
     from nmpc_gap.arena.waypoint import MPCConfig
     from nmpc_gap.certify._validation import check_positive_int, check_probability
-    from nmpc_gap.commands.checks import check_samples_fit, input_file, output_dir
+    from nmpc_gap.commands.checks import (
+        ENVIRONMENT_BYTES,
+        check_count_fits,
+        check_samples_fit,
+        check_seed,
+        input_file,
+        output_dir,
+    )
 
     output_dir("--out", args.out)
     check_probability("--epsilon", args.epsilon, high_open=True)
+    check_seed("--seed", args.seed)
     choice = choose_rank_args(args)
+    check_count_fits("--environments", choice.n_environments,
+                     ENVIRONMENT_BYTES * max(1, len(args.samples)))
     horizon = MPCConfig().horizon
     for n in args.samples:
         check_samples_fit("--samples", check_positive_int("--samples", n), horizon)
@@ -133,6 +144,27 @@ def check_arguments(args: argparse.Namespace) -> RankChoice:
         input_file("--sign-key", args.sign_key)
     check_execution_args(args)
     return choice
+
+
+def checked_family(args: argparse.Namespace) -> Any:
+    """:func:`family_from_args`, with any error of the family's code (a SyntaxError or
+    exception on import, a factory or ``identity()`` / ``configuration()`` that raises) as one
+    ValueError naming ``--family`` (before anything runs)."""
+    try:
+        family = family_from_args(args)
+        if family is not None:
+            from nmpc_gap.mpc.family import identity_hash, stated_configuration
+
+            identity_hash(family)
+            stated_configuration(family)
+    except (KeyboardInterrupt, MemoryError):
+        raise
+    except BaseException as exc:  # noqa: BLE001 - the family's own code: reported by name
+        text = str(exc)
+        if text.startswith("--family"):
+            raise ValueError(text) from None
+        raise ValueError(f"--family {args.family}: {type(exc).__name__}: {exc}") from None
+    return family
 
 
 def problem_options(args: argparse.Namespace, family: Any) -> dict[str, Any]:
@@ -196,16 +228,23 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     choice = check_arguments(args)
-    family = family_from_args(args)
-    from nmpc_gap.calibration.driver import run_calibration
-    from nmpc_gap.mpc.signing import load_signing_key, sign_digest
+    family = checked_family(args)
+    from nmpc_gap.commands.checks import key_arg
 
     sign_key = None
     if args.sign_key is not None:  # a bad key is refused before anything is computed
-        sign_key = load_signing_key(args.sign_key)
-        sign_digest("0" * 64, sign_key)  # a public key cannot sign: refused here
-
+        sign_key = key_arg("--sign-key", args.sign_key, sign=True)
     out: Path = args.out
+    # the scheduler first (nothing is created if it does not answer), then one run per --out
+    with execution_workers(args) as workers, output_lock("--out", out), \
+            sigterm_as_interrupt():
+        return _run(args, choice, family, sign_key, out, workers)
+
+
+def _run(args: argparse.Namespace, choice: RankChoice, family: Any, sign_key: Any,
+         out: Path, workers: int | Executor) -> int:
+    from nmpc_gap.calibration.driver import run_calibration
+
     checkpoint = out / "checkpoint.jsonl"
     if args.resume and not checkpoint.exists():
         print(f"nmpc-gap calibrate: no checkpoint at {checkpoint}; starting afresh",
@@ -213,7 +252,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"nmpc-gap calibrate: {choice.describe()}")
     t0 = time.perf_counter()
     try:
-        with execution_workers(args) as workers:
+        if True:  # noqa: SIM108 - keeps the block of the run as it was
             res = run_calibration(
                 choice.n_environments,
                 args.samples,

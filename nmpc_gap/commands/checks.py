@@ -18,7 +18,21 @@ __all__ = [
     "physical_memory",
     "sampling_bytes",
     "check_samples_fit",
+    "check_seed",
+    "check_count_fits",
+    "key_arg",
+    "SEED_LIMIT",
+    "ENVIRONMENT_BYTES",
+    "EPISODE_BYTES",
 ]
+
+SEED_LIMIT = 2**63
+"""Root seeds are integers in ``[0, 2**63)`` (they are stored as int64 in ``gaps.npz``)."""
+ENVIRONMENT_BYTES = 8 * 1024
+"""Upper estimate of the memory one environment's record takes per N_p (record, checkpoint
+line, arrays)."""
+EPISODE_BYTES = 16 * 1024
+"""Upper estimate of the memory one simulated episode's result and seed take."""
 
 
 def _dir_problem(path: Path) -> str | None:
@@ -62,9 +76,46 @@ def input_file(flag: str, path: str | os.PathLike[str]) -> Path:
         raise ValueError(f"{flag}: no such file: {p}")
     if p.is_dir():
         raise ValueError(f"{flag}: is a directory, not a file: {p}")
+    if not p.is_file():  # stat only: a FIFO is refused without being opened
+        raise ValueError(f"{flag}: not a regular file (a FIFO, device or socket): {p}")
     if not os.access(p, os.R_OK):
         raise ValueError(f"{flag}: not readable (permission denied): {p}")
     return p
+
+
+def check_seed(flag: str, seed: Any) -> int:
+    """``seed`` if it is an integer in ``[0, 2**63)``; else a ValueError naming ``flag``."""
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < SEED_LIMIT:
+        raise ValueError(f"{flag}: must be an integer in [0, 2**63), got {seed!r:.40}")
+    return seed
+
+
+def check_count_fits(flag: str, count: int, bytes_each: int, *, share: float = 0.25) -> int:
+    """Refuse ``count`` items of ``bytes_each`` that need more than ``share`` of the machine's
+    memory, before anything is allocated (naming ``flag`` and the largest count that fits)."""
+    total = physical_memory()
+    need = int(count) * int(bytes_each)
+    if total is not None and need > share * total:
+        raise ValueError(f"{flag}: {count} need about {need / 2**30:.3g} GiB, more than "
+                         f"{share:.0%} of this machine's {total / 2**30:.3g} GiB; use at most "
+                         f"{int(share * total) // int(bytes_each)}")
+    return int(count)
+
+
+def key_arg(flag: str, path: Any, *, sign: bool = False) -> Any:
+    """The key in file ``path`` (:func:`nmpc_gap.mpc.signing.load_signing_key`), refused naming
+    ``flag``: not a key, a FIFO, too large, or (``sign``) a public key that cannot sign."""
+    from nmpc_gap.mpc.signing import KeyFileError, load_signing_key
+
+    input_file(flag, path)
+    try:
+        key = load_signing_key(path)
+    except KeyFileError as exc:
+        raise KeyFileError(f"{flag}: {exc}") from None
+    if sign and not key.can_sign:
+        raise KeyFileError(f"{flag}: {path} is an Ed25519 public key: it verifies, it cannot "
+                           "sign (sign with the private key)")
+    return key
 
 
 def physical_memory() -> int | None:

@@ -7,7 +7,9 @@ which adds its parser and sets ``func(args) -> int``. Registering is cheap: heav
 A command checks its arguments (paths with :mod:`nmpc_gap.commands.checks`) before it touches
 a file; :func:`main` prints a refused argument (ValueError, TypeError, OSError, MemoryError) as
 one line ``nmpc-gap <command>: error: ...`` with exit status 2, and a run stopped by dying
-worker processes (ChildProcessError) as one line with exit status 1.
+worker processes (ChildProcessError) as one line with exit status 1. Code that calls
+``sys.exit`` inside a run (a ``--family``'s, a library's) is reported as one line with exit
+status 2, not ended silently; Ctrl-C exits 130, SIGTERM / SIGHUP (during a pool run) 143 / 129.
 """
 
 from __future__ import annotations
@@ -45,6 +47,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
+    except SystemExit as exc:  # sys.exit inside the run (a family's or a library's code)
+        print(f"nmpc-gap {args.command}: error: the run was ended by SystemExit({exc.code!r}) "
+              "raised inside it (a --family's code or a library calling sys.exit); finished "
+              "batches are kept in the checkpoint", file=sys.stderr)
+        return 2
     except (ValueError, TypeError) as exc:
         print(f"nmpc-gap {args.command}: error: {exc}", file=sys.stderr)
         return 2
@@ -59,9 +66,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"nmpc-gap {args.command}: error: not enough memory for these arguments "
               "(fewer samples, environments or a smaller batch size)", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print(f"nmpc-gap {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", 2)  # executors.Terminated: SIGTERM / SIGHUP
+        print(f"nmpc-gap {args.command}: interrupted" + ("" if signum == 2 else f" ({exc})"),
+              file=sys.stderr)
+        return 128 + signum
 
 
 if __name__ == "__main__":  # pragma: no cover

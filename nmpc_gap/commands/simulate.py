@@ -13,6 +13,7 @@ import argparse
 import json
 import pathlib
 import sys
+from typing import Any
 
 from nmpc_gap.commands.checks import PROBLEMS
 
@@ -56,8 +57,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="calibration certificate JSON to attach (configures the controller; a "
                    "certificate for another configuration is refused)")
     p.add_argument("--verify-key", type=pathlib.Path, default=None, metavar="FILE",
-                   help="key that must verify the certificate's signature: an Ed25519 PEM "
-                   "public key or the HMAC key file (an unsigned certificate is refused)")
+                   help="key that must verify the certificate's signature: an Ed25519 public "
+                   "key (PEM, DER or OpenSSH) or the HMAC key file (an unsigned certificate "
+                   "is refused)")
+    p.add_argument("--require-signature", action="store_true",
+                   help="refuse a certificate whose signature is not verified with "
+                   "--verify-key (without it such a certificate is used with a warning: its "
+                   "config sets the controller)")
     p.add_argument("--others", type=_nonnegative_int, default=None, metavar="M",
                    help="number of uncontrolled robots (default: the environment's, 1)")
     p.add_argument("--max-steps", type=_positive_int, default=None, metavar="K",
@@ -83,13 +89,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _trust(cert: Any, require: bool) -> None:
+    """One warning line for a certificate without a verified signature; with
+    ``--require-signature`` a refusal (:mod:`nmpc_gap.mpc.trust`)."""
+    from nmpc_gap.mpc.trust import untrusted_reason
+
+    reason = untrusted_reason(cert)
+    if reason is None:
+        return
+    if require:
+        raise ValueError(f"--require-signature: {reason}; refused (give --verify-key KEY)")
+    print(f"nmpc-gap simulate: warning: {reason}; its config sets the controller (anyone can "
+          "edit it and recompute its hashes): verify it with --verify-key, or refuse such "
+          "files with --require-signature", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
     import dataclasses
+    import warnings
 
     from nmpc_gap.arena.waypoint import MPCConfig
     from nmpc_gap.commands.checks import (
+        EPISODE_BYTES,
+        check_count_fits,
         check_samples_fit,
         input_file,
+        key_arg,
         output_file,
         problem_line_of_sight,
     )
@@ -100,7 +125,15 @@ def run(args: argparse.Namespace) -> int:
         run_episode,
         simulate,
     )
+    from nmpc_gap.mpc.trust import UntrustedCertificateWarning
 
+    check_count_fits("--episodes", args.episodes, EPISODE_BYTES)
+    if args.gif is None:
+        for flag, value, default in (("--gif-episode", args.gif_episode, None),
+                                     ("--gif-every", args.gif_every, 3),
+                                     ("--gif-max-frames", args.gif_max_frames, 300)):
+            if value != default:
+                raise ValueError(f"{flag} needs --gif (no animation is written without it)")
     if args.gif is not None and args.gif_episode is not None and \
             args.gif_episode >= args.episodes:
         raise ValueError(f"--gif-episode must be < --episodes ({args.episodes}), got "
@@ -115,6 +148,9 @@ def run(args: argparse.Namespace) -> int:
         check_samples_fit("--samples", args.samples, MPCConfig().horizon)
     if args.verify_key is not None and args.certificate is None:
         raise ValueError("--verify-key needs --certificate")
+    if args.require_signature and args.certificate is None:
+        raise ValueError("--require-signature needs --certificate")
+    key = None if args.verify_key is None else key_arg("--verify-key", args.verify_key)
     env_kwargs = {} if args.others is None else {"n_others": args.others}
     config = None
     cert = args.certificate
@@ -122,7 +158,8 @@ def run(args: argparse.Namespace) -> int:
         from nmpc_gap.mpc.certificate import CalibrationCertificate
 
         # every check of nmpc_gap.mpc.certificate (recomputed fields, gaps.npz, digest, key)
-        cert = CalibrationCertificate.from_json(args.certificate, verify_key=args.verify_key)
+        cert = CalibrationCertificate.from_json(args.certificate, verify_key=key)
+        _trust(cert, args.require_signature)
     line_of_sight = problem_line_of_sight(args)
     if cert is not None and args.problem is not None and \
             MPCConfig.from_dict(cert.config["mpc"]).line_of_sight != line_of_sight:
@@ -136,7 +173,9 @@ def run(args: argparse.Namespace) -> int:
             config = MPCConfig(n_samples=args.samples, line_of_sight=line_of_sight)
     elif cert is None and not line_of_sight:
         config = MPCConfig(line_of_sight=False)
-    mpc = build_controller(config, cert, env_kwargs, verify_key=args.verify_key)
+    with warnings.catch_warnings():  # reported above as one line
+        warnings.simplefilter("ignore", UntrustedCertificateWarning)
+        mpc = build_controller(config, cert, env_kwargs, verify_key=key)
     summary = simulate(args.episodes, args.seed, mpc=mpc, env_kwargs=env_kwargs,
                        max_steps=args.max_steps, progress=args.progress)
     print(summary.format())

@@ -23,8 +23,14 @@ import time
 from pathlib import Path
 from typing import Any
 
-from nmpc_gap.commands.calibrate import add_execution_args, execution_workers
-from nmpc_gap.commands.family_arg import add_family_arg, family_from_args
+from nmpc_gap.commands.calibrate import (
+    add_execution_args,
+    check_execution_args,
+    checked_family,
+    execution_workers,
+)
+from nmpc_gap.commands.family_arg import add_family_arg
+from nmpc_gap.commands.guard import output_lock, sigterm_as_interrupt
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,8 +53,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dense-check", type=float, default=0.0, metavar="FRACTION",
                    help="share of environments whose reference gets the dense check (0)")
     p.add_argument("--verify-key", type=Path, default=None, metavar="FILE",
-                   help="key that must verify each certificate's signature: an Ed25519 PEM "
-                   "public key or the HMAC key file (an unsigned certificate is refused)")
+                   help="key that must verify each certificate's signature: an Ed25519 public "
+                   "key (PEM, DER or OpenSSH) or the HMAC key file (an unsigned certificate "
+                   "is refused)")
     add_family_arg(p)
     add_execution_args(p)
     p.set_defaults(func=run)
@@ -56,14 +63,38 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from nmpc_gap.calibration.validation import save_validation, validate_many
-    from nmpc_gap.commands.checks import input_file, output_dir
+    from nmpc_gap.commands.checks import (
+        ENVIRONMENT_BYTES,
+        check_count_fits,
+        check_seed,
+        input_file,
+        key_arg,
+        output_dir,
+    )
 
     for cert in args.certificates:  # refused naming the argument, before any file is touched
         input_file("CERT", cert)
-    family = family_from_args(args)
+    check_execution_args(args)
+    if args.seed is not None:
+        check_seed("--seed", args.seed)
+    check_count_fits("--environments", args.environments,
+                     ENVIRONMENT_BYTES * len(args.certificates))
+    key = None if args.verify_key is None else key_arg("--verify-key", args.verify_key)
+    family = checked_family(args)
     out = output_dir("--out", args.out if args.out is not None else args.certificates[0].parent)
+    from nmpc_gap.mpc.certificate import CalibrationCertificate
+
+    for cert in args.certificates:  # every check (and the signature) before --out is touched
+        CalibrationCertificate.from_json(cert, verify_key=key)
+    with execution_workers(args) as workers, output_lock("--out", out), \
+            sigterm_as_interrupt():
+        return _run(args, key, family, out, save_validation, validate_many, workers)
+
+
+def _run(args: argparse.Namespace, key: Any, family: Any, out: Path, save_validation: Any,
+         validate_many: Any, workers: Any) -> int:
     t0 = time.perf_counter()
-    with execution_workers(args) as workers:
+    if True:  # noqa: SIM108 - keeps the block of the run as it was
         results = validate_many(
             list(args.certificates),
             args.environments,
@@ -74,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             dense_check=args.dense_check,
             batch_size=args.batch_size,
-            verify_key=args.verify_key,
+            verify_key=key,
             family=family,
         )
     wall = time.perf_counter() - t0

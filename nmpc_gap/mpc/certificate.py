@@ -48,11 +48,14 @@ from nmpc_gap.certify.records import (
     NOT_SERIALISED,
     CertificateError,
     SerializableCertificate,
+    check_regular_file,
     json_source_path,
+    parse_json,
     read_json_file,
     to_jsonable,
 )
 from nmpc_gap.mpc.signing import SigningKey, as_signing_key, sign_digest, verify_digest
+from nmpc_gap.mpc.trust import check_trust, note_loaded, note_verified
 
 __all__ = [
     "CalibrationCertificate",
@@ -69,6 +72,8 @@ __all__ = [
 
 CONFIDENCE_RTOL = 1e-9
 """Relative tolerance between a recorded confidence and the one recomputed from (R, eps, rank)."""
+MAX_GAPS_BYTES = 2**30
+"""Largest ``gaps.npz`` read beside a certificate (1 GiB)."""
 GAPS_FILE = "gaps.npz"
 """The per-environment gaps a calibration writes beside its certificates."""
 _NEW_IN_SCHEMA_2 = {"gaps_digest": "", "signature": None}
@@ -208,6 +213,7 @@ def _recalibrate_command(data: dict[str, Any]) -> str:
 
 def _read_gaps(path: Path, n_samples: int) -> np.ndarray:
     """The gaps of ``N_p = n_samples`` in ``gaps.npz`` (read without pickle)."""
+    check_regular_file(path, _NAME, MAX_GAPS_BYTES)  # a FIFO would block np.load
     try:
         with np.load(path, allow_pickle=False) as z:
             n_values = np.asarray(z["n_samples"]).reshape(-1)
@@ -390,6 +396,7 @@ class CalibrationCertificate(SerializableCertificate):
                 f"{_NAME}: digest mismatch: the recorded digest {data['digest'][:16]}... is not "
                 f"that of the certificate's fields ({cert.digest[:16]}...): a field was edited "
                 "or corrupted after the certificate was written")
+        note_loaded(cert)  # a loaded certificate is untrusted until verified (mpc.trust)
         if verify_key is not None:
             cert.verify(verify_key)
         return cert
@@ -401,11 +408,7 @@ class CalibrationCertificate(SerializableCertificate):
         key = None if verify_key is None else as_signing_key(verify_key)
         path = json_source_path(source)
         if path is None:
-            try:
-                data = json.loads(str(source))
-            except json.JSONDecodeError as exc:
-                raise CertificateError(f"{_NAME}: not valid JSON ({exc})") from None
-            return cls.from_dict(data, verify_key=key)
+            return cls.from_dict(parse_json(str(source), _NAME), verify_key=key)
         data = read_json_file(path, _NAME)  # errors name the file (missing, directory, binary)
         beside = path.parent / GAPS_FILE
         try:
@@ -416,10 +419,13 @@ class CalibrationCertificate(SerializableCertificate):
     # ------------------------------------------------------------------ checks
     @classmethod
     def for_attach(cls, certificate: CalibrationCertificate | str | os.PathLike[str], *,
-                   verify_key: KeySource | None = None) -> CalibrationCertificate:
+                   verify_key: KeySource | None = None,
+                   require_signature: bool = False) -> CalibrationCertificate:
         """The certificate a controller's ``attach`` takes, checked: a path is loaded with
         :meth:`from_json`, an object gets :meth:`check_consistent` (and :meth:`verify` with
-        ``verify_key``); either must then pass :meth:`check_usable`."""
+        ``verify_key``); either must then pass :meth:`check_usable`. A loaded certificate
+        whose signature did not verify under a key is warned about, or refused with
+        ``require_signature`` (:mod:`nmpc_gap.mpc.trust`)."""
         if isinstance(certificate, CalibrationCertificate):
             cert = certificate
             cert.check_consistent()
@@ -428,6 +434,7 @@ class CalibrationCertificate(SerializableCertificate):
         else:
             cert = cls.from_json(certificate, verify_key=verify_key)
         cert.check_usable()
+        check_trust(cert, require_signature=require_signature, stacklevel=4)
         return cert
 
     def check_consistent(self) -> None:
@@ -466,6 +473,7 @@ class CalibrationCertificate(SerializableCertificate):
             raise CertificateError(f"certificate is not signed, but a verify key ({k.source}) "
                                    "was given: refused")
         verify_digest(self.digest, self.signature, k)
+        note_verified(self)
 
     @property
     def units(self) -> str:

@@ -196,7 +196,8 @@ class SamplingMPC:
         return config_hash(self.configuration())
 
     def attach(self, certificate: CalibrationCertificate | str | os.PathLike[str], *,
-               verify_key: KeySource | None = None, family: Any = None) -> None:
+               verify_key: KeySource | None = None, family: Any = None,
+               require_signature: bool = False) -> None:
         """Attach a calibration certificate (object or JSON path); refuse a mismatched one.
 
         Checked as :meth:`nmpc_gap.PercentileMPC.attach` checks it (recomputed fields, digest,
@@ -206,8 +207,11 @@ class SamplingMPC:
         A certificate calibrated for a problem family (``calibrate(..., family=...)``, see
         :mod:`nmpc_gap.mpc.family`) needs ``family``: one made for another family name,
         identity, ``n_samples``, ``horizon`` or ``infeasible_cost`` is refused, naming it.
+        A loaded certificate without a verified signature warns; ``require_signature=True``
+        refuses it (:mod:`nmpc_gap.mpc.trust`).
         """
-        cert = CalibrationCertificate.for_attach(certificate, verify_key=verify_key)
+        cert = CalibrationCertificate.for_attach(certificate, verify_key=verify_key,
+                                                 require_signature=require_signature)
         check_attachable(cert, family, n_samples=self.n_samples, horizon=self.horizon,
                          infeasible_cost=self.infeasible_cost,
                          configuration=None if family is not None else self.configuration())

@@ -253,7 +253,7 @@ def keys(tmp_path) -> dict[str, Path]:
     paths["public"].write_bytes(private.public_key().public_bytes(
         serialization.Encoding.PEM, serialization.PublicFormat.SubjectPublicKeyInfo))
     paths["hex"].write_text("ab" * 32 + "\n")
-    paths["raw"].write_bytes(bytes(range(40)))
+    paths["raw"].write_text("hmac:" + bytes(range(40)).hex())  # explicit form (issue 25)
     paths["other_hex"].write_text("cd" * 32)
     return paths
 
@@ -261,11 +261,15 @@ def keys(tmp_path) -> dict[str, Path]:
 def test_key_files(keys, tmp_path):
     assert load_signing_key(keys["hex"]).secret == bytes.fromhex("ab" * 32)
     assert load_signing_key(keys["raw"]).secret == bytes(range(40))
+    arbitrary = tmp_path / "arbitrary.bin"
+    arbitrary.write_bytes(bytes(range(40)))  # raw bytes are never an HMAC secret (issue 25)
+    with pytest.raises(KeyFileError, match="is not a key"):
+        load_signing_key(arbitrary)
     assert load_signing_key(keys["ed25519"]).can_sign
     assert not load_signing_key(keys["public"]).can_sign
     short = tmp_path / "short.key"
-    short.write_bytes(b"too short")
-    with pytest.raises(KeyFileError, match="is 9 bytes; use at least 16"):
+    short.write_bytes(b"hmac:" + b"ab" * 9)
+    with pytest.raises(KeyFileError, match="is 9 bytes; use at least 32"):
         load_signing_key(short)
 
 
