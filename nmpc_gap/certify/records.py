@@ -23,6 +23,7 @@ has no meaningful sign or size, so it is "no value".
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import json
@@ -229,8 +230,14 @@ class SerializableCertificate:
         if path is not None:
             p = pathlib.Path(path)
             tmp = p.with_name(p.name + ".tmp")
-            tmp.write_text(text + "\n")
-            os.replace(tmp, p)
+            try:
+                tmp.write_text(text + "\n")
+                os.replace(tmp, p)
+            except OSError as exc:  # e.g. a full disk: no half-written .tmp left, name the file
+                with contextlib.suppress(OSError):
+                    tmp.unlink()
+                raise OSError(exc.errno, f"cannot write {p}: {exc.strerror or exc}",
+                              str(p)) from None
         return text
 
     @classmethod

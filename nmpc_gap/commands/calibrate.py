@@ -11,8 +11,8 @@ package's source directory in a checkout):
 
 * ``certificate_np{N_p}.json`` for each ``--samples`` value — the
   :class:`~nmpc_gap.mpc.certificate.CalibrationCertificate` that
-  ``PercentileMPC.from_certificate`` loads (signed with ``--sign-key FILE``: an Ed25519 PEM
-  private key or an HMAC-SHA256 key file, see :mod:`nmpc_gap.mpc.signing`);
+  ``PercentileMPC.from_certificate`` loads (signed with ``--sign-key FILE``: an Ed25519
+  private key or an explicit HMAC-SHA256 key file, see :mod:`nmpc_gap.mpc.signing`);
 * ``gaps.npz`` — per-environment gaps, percentile costs and references
   (``np.load(..., allow_pickle=False)``);
 * ``calibration_gaps.png`` — the gap distribution per N_p with the bound;
@@ -218,8 +218,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="most IPOPT refinements per environment, run only from local-search "
                    "results still descending (default 5)")
     p.add_argument("--sign-key", type=Path, default=None, metavar="FILE",
-                   help="sign each certificate: an Ed25519 PEM private key (openssl genpkey "
-                   "-algorithm ed25519) or an HMAC-SHA256 key file (raw bytes or hex)")
+                   help="sign each certificate: an Ed25519 private key (PEM, DER or OpenSSH; "
+                   "openssl genpkey -algorithm ed25519) or an HMAC-SHA256 key file "
+                   "('hmac:<hex>' or all hex, >= 32 bytes)")
     add_problem_arg(p)
     add_family_arg(p)
     add_execution_args(p)
@@ -252,24 +253,23 @@ def _run(args: argparse.Namespace, choice: RankChoice, family: Any, sign_key: An
     print(f"nmpc-gap calibrate: {choice.describe()}")
     t0 = time.perf_counter()
     try:
-        if True:  # noqa: SIM108 - keeps the block of the run as it was
-            res = run_calibration(
-                choice.n_environments,
-                args.samples,
-                args.epsilon,
-                rank=choice.rank,
-                seed=args.seed,
-                states=args.states,
-                workers=workers,
-                checkpoint=checkpoint,
-                resume=args.resume,
-                progress=not args.no_progress,
-                reference=reference_from_args(args, family),
-                family=family,
-                **problem_options(args, family),
-                dense_check=args.dense_check,
-                batch_size=args.batch_size,
-            )
+        res = run_calibration(
+            choice.n_environments,
+            args.samples,
+            args.epsilon,
+            rank=choice.rank,
+            seed=args.seed,
+            states=args.states,
+            workers=workers,
+            checkpoint=checkpoint,
+            resume=args.resume,
+            progress=not args.no_progress,
+            reference=reference_from_args(args, family),
+            family=family,
+            **problem_options(args, family),
+            dense_check=args.dense_check,
+            batch_size=args.batch_size,
+        )
     except KeyboardInterrupt:
         print(f"nmpc-gap calibrate: interrupted; finished batches are in {checkpoint}; run the "
               "same command with --resume to continue", file=sys.stderr)

@@ -21,7 +21,7 @@ def output_lock(flag: str, out: Path) -> Iterator[None]:
 
     out.mkdir(parents=True, exist_ok=True)
     try:
-        lock = exclusive_lock(out / LOCK_NAME, f"{flag} {out}")
+        lock = exclusive_lock(out / LOCK_NAME, str(out))
         lock.__enter__()
     except RunLockedError as exc:
         raise RunLockedError(f"{flag}: {exc}") from None

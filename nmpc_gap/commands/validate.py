@@ -94,20 +94,19 @@ def run(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace, key: Any, family: Any, out: Path, save_validation: Any,
          validate_many: Any, workers: Any) -> int:
     t0 = time.perf_counter()
-    if True:  # noqa: SIM108 - keeps the block of the run as it was
-        results = validate_many(
-            list(args.certificates),
-            args.environments,
-            seed=args.seed,
-            workers=workers,
-            checkpoint=out / "validation_checkpoint.jsonl",
-            resume=args.resume,
-            progress=not args.no_progress,
-            dense_check=args.dense_check,
-            batch_size=args.batch_size,
-            verify_key=key,
-            family=family,
-        )
+    results = validate_many(
+        list(args.certificates),
+        args.environments,
+        seed=args.seed,
+        workers=workers,
+        checkpoint=out / "validation_checkpoint.jsonl",
+        resume=args.resume,
+        progress=not args.no_progress,
+        dense_check=args.dense_check,
+        batch_size=args.batch_size,
+        verify_key=key,
+        family=family,
+    )
     wall = time.perf_counter() - t0
     ok = True
     for r in results.values():

@@ -338,7 +338,7 @@ def retuned() -> dict:
     cert = CalibrationCertificate.from_dict(cert_dict())
     config = copy.deepcopy(cert.config)
     config["mpc"]["barrier_margin"] = 0.0
-    config["mpc"]["line_of_sight"] = False
+    config["mpc"]["r_max"] = config["mpc"]["r_min"] + 0.01
     return dataclasses.replace(cert, config=config, config_hash=config_hash(config)).to_dict()
 
 
@@ -364,7 +364,7 @@ def trust_cases():
     sim = ["simulate", "--episodes", "1", "--max-steps", "2", "--no-progress", "--certificate"]
     return [
         ("from_certificate(unsigned) warns", lambda: call(fc(unsigned), expect="warn")),
-        ("from_certificate(retuned unsigned: barrier_margin 0, line_of_sight off) warns",
+        ("from_certificate(retuned unsigned: barrier_margin 0, r_max = r_min + 0.01) warns",
          lambda: call(fc(ret), expect="warn")),
         ("from_certificate(signed, no key) warns", lambda: call(fc(signed_path()),
                                                                 expect="warn")),
@@ -422,7 +422,7 @@ def seed_cases():
         ("validate --seed 2**63", lambda: cli(
             ["validate", str(W() / "cal" / "certificate_np50.json"), "--environments", "1",
              "--workers", "1", "--no-progress", "--seed", big, "--out", out + "v"],
-            expect="ok")),
+            expect="ok", name="--seed")),
     ]
 
 
