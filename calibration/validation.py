@@ -265,7 +265,8 @@ def _result(cert: CalibrationCertificate, k: int, spec: RunSpec,
 
 def _check_one_run(certs: Sequence[CalibrationCertificate]) -> None:
     """Certificates validated together must come from one calibration run: one per N_p, the
-    same seed, environments and states (else results keyed by N_p would drop one)."""
+    same seed and number of environments (else results keyed by N_p would drop one; the rest
+    of the configuration is compared by :func:`spec_from_certificates`)."""
     first = certs[0]
     seen: dict[int, int] = {}
     for j, c in enumerate(certs):
@@ -274,14 +275,13 @@ def _check_one_run(certs: Sequence[CalibrationCertificate]) -> None:
                              f"N_p = {c.n_samples}: certificates validated together must come "
                              "from one run, one per N_p (validate them one at a time)")
         seen[c.n_samples] = j
-        run, first_run = ((c.seed, c.n_environments + c.failures, c.states),
-                          (first.seed, first.n_environments + first.failures, first.states))
+        run = (c.seed, c.n_environments + c.failures)
+        first_run = (first.seed, first.n_environments + first.failures)
         if run != first_run:
             raise ValueError(f"certificate {j + 1} (N_p = {c.n_samples}: seed {run[0]}, "
-                             f"R = {run[1]}, states {run[2]}) is not from the run of "
-                             f"certificate 1 (seed {first_run[0]}, R = {first_run[1]}, states "
-                             f"{first_run[2]}): validate certificates of different runs one "
-                             "at a time")
+                             f"R = {run[1]}) is not from the run of certificate 1 (seed "
+                             f"{first_run[0]}, R = {first_run[1]}): validate certificates of "
+                             "different runs one at a time")
 
 
 def validate_many(

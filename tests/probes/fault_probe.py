@@ -623,13 +623,57 @@ def _names(group: str):
         return [(group, None)]
 
 
+AREAS = {"keys": "key confusion (5 forms x 6-8 loaders)", "sign": "signing keys",
+         "trust": "trust policy / duplicate keys", "huge": "huge integer / deep JSON",
+         "family": "--family errors / SystemExit", "seed": "seed range",
+         "fifo": "FIFO / device files", "dev": "FIFO / device files",
+         "huge-env": "sizes up front", "huge-episodes": "sizes up front",
+         "zero": "all-zero-gaps plot", "two": "certificates of two runs", "gif": "lower (9)",
+         "same": "one run per --out", "orphan": "orphaned workers"}
+
+
+def _area(group: str) -> str:
+    for prefix in sorted(AREAS, key=len, reverse=True):
+        if group.startswith(prefix):
+            return AREAS[prefix]
+    return group
+
+
+def table(before: list[dict], after: list[dict]) -> str:
+    """Markdown table: per area, cases and verdict counts before -> after."""
+    areas: dict[str, dict[str, list[int]]] = {}
+    for k, rows in enumerate((before, after)):
+        for r in rows:
+            a = areas.setdefault(_area(r["group"]), {v: [0, 0] for v in ("cases", *VERDICTS)})
+            a["cases"][k] += 1
+            a[r["verdict"]][k] += 1
+    cols = ("cases", *VERDICTS)
+    out = ["| area | " + " | ".join(cols) + " |", "|---" * (len(cols) + 1) + "|"]
+    total = {c: [0, 0] for c in cols}
+    for name, a in areas.items():
+        out.append(f"| {name} | " + " | ".join(f"{a[c][0]} → {a[c][1]}" for c in cols) + " |")
+        for c in cols:
+            total[c][0] += a[c][0]
+            total[c][1] += a[c][1]
+    out.append("| **all** | " + " | ".join(f"**{total[c][0]} → {total[c][1]}**" for c in cols)
+               + " |")
+    return "\n".join(out)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--work", type=Path, required=True)
+    ap.add_argument("--table", nargs=2, type=Path, default=None, metavar=("BEFORE", "AFTER"),
+                    help="print the before/after table of two --json outputs and exit")
+    ap.add_argument("--work", type=Path, default=None)
     ap.add_argument("--child", default=None)
     ap.add_argument("--only", nargs="*", default=None)
     ap.add_argument("--json", type=Path, default=None)
     args = ap.parse_args()
+    if args.table:
+        print(table(*(json.loads(p.read_text()) for p in args.table)))
+        return
+    if args.work is None:
+        ap.error("--work is required")
     os.environ["PROBE_WORK"] = str(args.work)
     if args.child:
         child(args.child)
