@@ -42,7 +42,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from nmpc_gap.calibration.files import FileLock
+from nmpc_gap.calibration.files import FileLock, write_text_atomic
 from nmpc_gap.mpc.certificate import diff_configs
 
 __all__ = ["Checkpoint", "CheckpointError", "canonical_json", "key_hash", "line_digest",
@@ -110,9 +110,7 @@ class Checkpoint:
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             header = {"kind": KIND, "format": FORMAT, "key_hash": self._last, "key": self.key}
-            tmp = self.path.with_name(self.path.name + ".tmp")
-            tmp.write_text(canonical_json(header) + "\n")
-            os.replace(tmp, self.path)
+            write_text_atomic(self.path, canonical_json(header) + "\n")
 
     # ------------------------------------------------------------------ loading
     def _load(self) -> None:
@@ -194,15 +192,19 @@ class Checkpoint:
         digest = line_digest(self._last, indices, records)
         line = canonical_json({"indices": indices, "records": records, "sha256": digest}) + "\n"
         payload = line.encode()
-        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
         try:
-            view = memoryview(payload)
-            while view:
-                n = os.write(fd, view)
-                view = view[n:]
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+            fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+            try:
+                view = memoryview(payload)
+                while view:
+                    n = os.write(fd, view)
+                    view = view[n:]
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        except OSError as exc:  # e.g. a full disk; a partial line is discarded on load
+            raise OSError(exc.errno, f"{exc.strerror or exc} (appending a batch to the "
+                          "checkpoint)", str(self.path)) from None
         self._last = digest
         for i, rec in zip(indices, records, strict=True):
             self.records[i] = rec

@@ -19,7 +19,7 @@ def _write_failed(path: Path, tmp: Path, exc: OSError) -> OSError:
     """Remove the half-written ``tmp`` and return an OSError naming ``path``."""
     with contextlib.suppress(OSError):
         tmp.unlink()
-    return OSError(exc.errno, f"cannot write {path}: {exc.strerror or exc}", str(path))
+    return OSError(exc.errno, f"{exc.strerror or exc} (writing {path.name})", str(path))
 
 
 def write_text_atomic(path: Path, text: str) -> Path:

@@ -236,7 +236,7 @@ class SerializableCertificate:
             except OSError as exc:  # e.g. a full disk: no half-written .tmp left, name the file
                 with contextlib.suppress(OSError):
                     tmp.unlink()
-                raise OSError(exc.errno, f"cannot write {p}: {exc.strerror or exc}",
+                raise OSError(exc.errno, f"{exc.strerror or exc} (writing {p.name})",
                               str(p)) from None
         return text
 

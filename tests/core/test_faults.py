@@ -188,9 +188,14 @@ def test_a_failed_atomic_write_leaves_no_tmp_and_names_the_file(tmp_path, monkey
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(Path, "write_text", full)
-    with pytest.raises(OSError, match=f"cannot write {target}: No space left on device"):
+    with pytest.raises(OSError, match="No space left on device .writing certificate.json") \
+            as info:
         write_text_atomic(target, "{}")
+    assert info.value.filename == str(target)
     assert list(tmp_path.iterdir()) == []
+    with pytest.raises(OSError, match="No space left on device .writing c.json") as info:
+        make_certificate().to_json(tmp_path / "c.json")
+    assert info.value.filename == str(tmp_path / "c.json") and list(tmp_path.iterdir()) == []
 
 
 def test_sigterm_exits_143_after_the_interrupt_path():
@@ -231,3 +236,18 @@ def test_all_zero_gaps_are_plotted(tmp_path, capsys):
                  "--no-progress", "--out", str(out)]) == 0
     assert (out / "calibration_summary.png").stat().st_size > 0
 
+
+
+def test_a_failed_checkpoint_append_names_the_checkpoint(tmp_path, monkeypatch):
+    from nmpc_gap.calibration import checkpoint as checkpoint_module
+    from nmpc_gap.calibration.checkpoint import Checkpoint
+
+    ckpt = Checkpoint(tmp_path / "c.jsonl", {"run": 1}, 2)
+
+    def full(fd, data):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(checkpoint_module.os, "write", full)
+    with pytest.raises(OSError, match="No space left on device .appending") as info:
+        ckpt.append([{"index": 0, "ok": True}])
+    assert info.value.filename == str(tmp_path / "c.jsonl")
