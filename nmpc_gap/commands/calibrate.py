@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from nmpc_gap.commands.checks import add_problem_arg
-from nmpc_gap.commands.family_arg import add_family_arg, family_from_args, reference_from_args
+from nmpc_gap.commands.family_arg import add_family_arg, calibration_family, reference_from_args
 from nmpc_gap.commands.guard import output_lock, sigterm_as_interrupt
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
@@ -146,12 +146,12 @@ def check_arguments(args: argparse.Namespace) -> RankChoice:
     return choice
 
 
-def checked_family(args: argparse.Namespace) -> Any:
-    """:func:`family_from_args`, with any error of the family's code (a SyntaxError or
-    exception on import, a factory or ``identity()`` / ``configuration()`` that raises) as one
-    ValueError naming ``--family`` (before anything runs)."""
+def checked_family(args: argparse.Namespace, load: Any = calibration_family) -> Any:
+    """``load(args)`` (the family of ``--family``), with any error of the family's code (a
+    SyntaxError or exception on import, a factory or ``identity()`` / ``configuration()`` that
+    raises) as one ValueError naming ``--family``, before anything runs."""
     try:
-        family = family_from_args(args)
+        family = load(args)
         if family is not None:
             from nmpc_gap.mpc.family import identity_hash, stated_configuration
 
@@ -161,23 +161,10 @@ def checked_family(args: argparse.Namespace) -> Any:
         raise
     except BaseException as exc:  # noqa: BLE001 - the family's own code: reported by name
         text = str(exc)
-        if text.startswith("--family"):
+        if text.startswith("--") or getattr(args, "family", None) is None:
             raise ValueError(text) from None
         raise ValueError(f"--family {args.family}: {type(exc).__name__}: {exc}") from None
     return family
-
-
-def problem_options(args: argparse.Namespace, family: Any) -> dict[str, Any]:
-    """``config=`` for ``--problem paper`` (the arena only; the default needs none)."""
-    from nmpc_gap.arena.waypoint import MPCConfig
-    from nmpc_gap.commands.checks import problem_line_of_sight
-
-    if problem_line_of_sight(args):
-        return {}
-    if family is not None:
-        raise ValueError("--problem paper is the arena's waypoint problem; a --family "
-                         "defines its own")
-    return {"config": MPCConfig(line_of_sight=False)}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -259,14 +246,12 @@ def _run(args: argparse.Namespace, choice: RankChoice, family: Any, sign_key: An
             args.epsilon,
             rank=choice.rank,
             seed=args.seed,
-            states=args.states,
             workers=workers,
             checkpoint=checkpoint,
             resume=args.resume,
             progress=not args.no_progress,
             reference=reference_from_args(args, family),
             family=family,
-            **problem_options(args, family),
             dense_check=args.dense_check,
             batch_size=args.batch_size,
         )

@@ -29,7 +29,7 @@ from nmpc_gap.commands.calibrate import (
     checked_family,
     execution_workers,
 )
-from nmpc_gap.commands.family_arg import add_family_arg
+from nmpc_gap.commands.family_arg import add_family_arg, family_from_args
 from nmpc_gap.commands.guard import output_lock, sigterm_as_interrupt
 
 
@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     check_count_fits("--environments", args.environments,
                      ENVIRONMENT_BYTES * len(args.certificates))
     key = None if args.verify_key is None else key_arg("--verify-key", args.verify_key)
-    family = checked_family(args)
+    family = checked_family(args, load=family_from_args)
     out = output_dir("--out", args.out if args.out is not None else args.certificates[0].parent)
     from nmpc_gap.mpc.certificate import CalibrationCertificate
 
