@@ -115,7 +115,7 @@ class SigningKey:
 
 
 _BOM = b"\xef\xbb\xbf"
-_PEM_BEGIN = b"-----BEGIN "
+_PEM_LINE = re.compile(rb"(?m)^-----BEGIN ")  # a PEM block starts a line
 _HMAC_PREFIX = b"hmac:"
 _NOT_A_KEY = ("is not a key: expected an Ed25519 key (PEM, DER or OpenSSH) or an HMAC secret in "
               "an explicit form (a file 'hmac:<hex>' or all hex, >= "
@@ -150,10 +150,11 @@ def _from_key_object(key: Any, source: str, ed25519: Any) -> SigningKey:
 
 def _parse_pem(data: bytes, source: str) -> Any:
     serialization, _ = _crypto()
-    if data.count(_PEM_BEGIN) != 1:
-        raise KeyFileError(f"{source}: holds {data.count(_PEM_BEGIN)} PEM blocks; give a file "
-                           "with exactly one key")
-    block = data[data.index(_PEM_BEGIN):]
+    starts = [m.start() for m in _PEM_LINE.finditer(data)]
+    if len(starts) != 1:
+        raise KeyFileError(f"{source}: holds {len(starts)} PEM blocks; give a file with "
+                           "exactly one key")
+    block = data[starts[0]:]
     label = block.split(b"\n", 1)[0]
     if b"OPENSSH PRIVATE KEY" in label:
         return serialization.load_ssh_private_key(block, password=None)
@@ -180,7 +181,7 @@ def parse_key(data: bytes, source: str = "<bytes>") -> SigningKey:
                            f"least {MIN_HMAC_KEY_BYTES} (64 hex digits)")
     serialization, ed25519 = _crypto()
     try:
-        if _PEM_BEGIN in body:
+        if _PEM_LINE.search(body):
             key = _parse_pem(body, source)
         elif stripped.startswith((b"ssh-", b"ecdsa-", b"sk-")):
             key = serialization.load_ssh_public_key(stripped.split(b"\n", 1)[0])
