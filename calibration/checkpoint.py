@@ -47,10 +47,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from nmpc_gap.calibration.files import FileLock, write_text_atomic
 from nmpc_gap.mpc.certificate import diff_configs
 
 __all__ = ["Checkpoint", "CheckpointError", "canonical_json", "differing_fields", "key_hash",
-           "line_digest", "SPOT_ATOL", "SPOT_CHECKS", "SPOT_RTOL"]
+           "line_digest", "SPOT_ATOL", "SPOT_CHECKS", "SPOT_RTOL", "open_checkpoint",
+           "lock_path"]
 
 KIND = "nmpc_gap.calibration.checkpoint"
 FORMAT = 2
@@ -150,9 +152,7 @@ class Checkpoint:
         else:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             header = {"kind": KIND, "format": FORMAT, "key_hash": self._last, "key": self.key}
-            tmp = self.path.with_name(self.path.name + ".tmp")
-            tmp.write_text(canonical_json(header) + "\n")
-            os.replace(tmp, self.path)
+            write_text_atomic(self.path, canonical_json(header) + "\n")
 
     # ------------------------------------------------------------------ loading
     def _load(self) -> None:
@@ -234,15 +234,19 @@ class Checkpoint:
         digest = line_digest(self._last, indices, records)
         line = canonical_json({"indices": indices, "records": records, "sha256": digest}) + "\n"
         payload = line.encode()
-        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
         try:
-            view = memoryview(payload)
-            while view:
-                n = os.write(fd, view)
-                view = view[n:]
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+            fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
+            try:
+                view = memoryview(payload)
+                while view:
+                    n = os.write(fd, view)
+                    view = view[n:]
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        except OSError as exc:  # e.g. a full disk; a partial line is discarded on load
+            raise OSError(exc.errno, f"{exc.strerror or exc} (appending a batch to the "
+                          "checkpoint)", str(self.path)) from None
         self._last = digest
         for i, rec in zip(indices, records, strict=True):
             self.records[i] = rec
@@ -279,5 +283,40 @@ class Checkpoint:
     def __len__(self) -> int:
         return len(self.records)
 
+    def close(self) -> None:
+        """Release the checkpoint's lock (:func:`open_checkpoint`); idempotent."""
+        lock = getattr(self, "lock", None)
+        if lock is not None:
+            lock.release()
+
     def __repr__(self) -> str:
         return f"Checkpoint({str(self.path)!r}, {len(self)}/{self.n_environments} environments)"
+
+
+def lock_path(path: str | os.PathLike[str]) -> Path:
+    """The lock file of checkpoint ``path`` (``.NAME.lock`` beside it)."""
+    p = Path(path)
+    return p.with_name(f".{p.name}.lock")
+
+
+def open_checkpoint(path: str | os.PathLike[str], key: dict[str, Any], n_environments: int,
+                    *, resume: bool) -> Checkpoint:
+    """Lock checkpoint ``path`` for this run, delete it unless ``resume``, and open it.
+
+    The exclusive lock (:class:`~nmpc_gap.calibration.files.FileLock`) is taken *before* the
+    old file is deleted, so a second run on one checkpoint is refused
+    (:class:`~nmpc_gap.calibration.files.RunLockedError`) instead of deleting or interleaving
+    the first run's batches; it is held until :meth:`Checkpoint.close` (or the object's end).
+    """
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    lock = FileLock(lock_path(p), f"checkpoint {p}")
+    try:
+        if not resume and p.exists():
+            p.unlink()
+        ckpt = Checkpoint(p, key, n_environments)
+    except BaseException:
+        lock.release()
+        raise
+    ckpt.lock = lock
+    return ckpt

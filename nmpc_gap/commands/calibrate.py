@@ -11,8 +11,8 @@ package's source directory in a checkout):
 
 * ``certificate_np{N_p}.json`` for each ``--samples`` value — the
   :class:`~nmpc_gap.mpc.certificate.CalibrationCertificate` that
-  ``PercentileMPC.from_certificate`` loads (signed with ``--sign-key FILE``: an Ed25519 PEM
-  private key or an HMAC-SHA256 key file, see :mod:`nmpc_gap.mpc.signing`);
+  ``PercentileMPC.from_certificate`` loads (signed with ``--sign-key FILE``: an Ed25519
+  private key or an explicit HMAC-SHA256 key file, see :mod:`nmpc_gap.mpc.signing`);
 * ``gaps.npz`` — per-environment gaps, percentile costs and references
   (``np.load(..., allow_pickle=False)``);
 * ``calibration_gaps.png`` — the gap distribution per N_p with the bound;
@@ -36,7 +36,7 @@ import time
 from collections.abc import Iterator
 from concurrent.futures import Executor
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from nmpc_gap.commands.checks import add_problem_arg
 from nmpc_gap.commands.family_arg import (
@@ -45,6 +45,7 @@ from nmpc_gap.commands.family_arg import (
     family_units_of,
     reference_from_args,
 )
+from nmpc_gap.commands.guard import output_lock, sigterm_as_interrupt
 
 if TYPE_CHECKING:  # pragma: no cover - typing only
     from nmpc_gap.calibration.ranks import RankChoice
@@ -133,11 +134,21 @@ def check_arguments(args: argparse.Namespace) -> RankChoice:
     the resolved ``(R, rank)``."""
     from nmpc_gap.arena.waypoint import MPCConfig
     from nmpc_gap.certify._validation import check_positive_int, check_probability
-    from nmpc_gap.commands.checks import check_samples_fit, input_file, output_dir
+    from nmpc_gap.commands.checks import (
+        ENVIRONMENT_BYTES,
+        check_count_fits,
+        check_samples_fit,
+        check_seed,
+        input_file,
+        output_dir,
+    )
 
     output_dir("--out", args.out)
     check_probability("--epsilon", args.epsilon, high_open=True)
+    check_seed("--seed", args.seed)
     choice = choose_rank_args(args)
+    check_count_fits("--environments", choice.n_environments,
+                     ENVIRONMENT_BYTES * max(1, len(args.samples)))
     horizon = MPCConfig().horizon
     for n in args.samples:
         check_samples_fit("--samples", check_positive_int("--samples", n), horizon)
@@ -147,6 +158,27 @@ def check_arguments(args: argparse.Namespace) -> RankChoice:
         input_file("--sign-key", args.sign_key)
     check_execution_args(args)
     return choice
+
+
+def checked_family(args: argparse.Namespace, load: Any = calibration_family) -> Any:
+    """``load(args)`` (the family of ``--family``), with any error of the family's code (a
+    SyntaxError or exception on import, a factory or ``identity()`` / ``configuration()`` that
+    raises) as one ValueError naming ``--family``, before anything runs."""
+    try:
+        family = load(args)
+        if family is not None:
+            from nmpc_gap.mpc.family import identity_hash, stated_configuration
+
+            identity_hash(family)
+            stated_configuration(family)
+    except (KeyboardInterrupt, MemoryError):
+        raise
+    except BaseException as exc:  # noqa: BLE001 - the family's own code: reported by name
+        text = str(exc)
+        if text.startswith("--") or getattr(args, "family", None) is None:
+            raise ValueError(text) from None
+        raise ValueError(f"--family {args.family}: {type(exc).__name__}: {exc}") from None
+    return family
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -187,8 +219,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="most IPOPT refinements per environment, run only from local-search "
                    "results still descending (default 5)")
     p.add_argument("--sign-key", type=Path, default=None, metavar="FILE",
-                   help="sign each certificate: an Ed25519 PEM private key (openssl genpkey "
-                   "-algorithm ed25519) or an HMAC-SHA256 key file (raw bytes or hex)")
+                   help="sign each certificate: an Ed25519 private key (PEM, DER or OpenSSH; "
+                   "openssl genpkey -algorithm ed25519) or an HMAC-SHA256 key file "
+                   "('hmac:<hex>' or all hex, >= 32 bytes)")
     add_problem_arg(p)
     add_family_arg(p)
     add_execution_args(p)
@@ -197,19 +230,26 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     choice = check_arguments(args)
-    family = calibration_family(args)
-    units = family_units_of(family)
+    family = checked_family(args)
     if not getattr(family, "is_the_papers", False) and choice.how == "paper":
         choice = dataclasses.replace(choice, how="the largest gap")  # rank 1 is the paper's
-    from nmpc_gap.calibration.driver import run_calibration
-    from nmpc_gap.mpc.signing import load_signing_key, sign_digest
+    from nmpc_gap.commands.checks import key_arg
 
     sign_key = None
     if args.sign_key is not None:  # a bad key is refused before anything is computed
-        sign_key = load_signing_key(args.sign_key)
-        sign_digest("0" * 64, sign_key)  # a public key cannot sign: refused here
-
+        sign_key = key_arg("--sign-key", args.sign_key, sign=True)
     out: Path = args.out
+    # the scheduler first (nothing is created if it does not answer), then one run per --out
+    with execution_workers(args) as workers, output_lock("--out", out), \
+            sigterm_as_interrupt():
+        return _run(args, choice, family, sign_key, out, workers)
+
+
+def _run(args: argparse.Namespace, choice: RankChoice, family: Any, sign_key: Any,
+         out: Path, workers: int | Executor) -> int:
+    from nmpc_gap.calibration.driver import run_calibration
+
+    units = family_units_of(family)
     checkpoint = out / "checkpoint.jsonl"
     if args.resume and not checkpoint.exists():
         print(f"nmpc-gap calibrate: no checkpoint at {checkpoint}; starting afresh",
@@ -217,22 +257,21 @@ def run(args: argparse.Namespace) -> int:
     print(f"nmpc-gap calibrate: {choice.describe()}")
     t0 = time.perf_counter()
     try:
-        with execution_workers(args) as workers:
-            res = run_calibration(
-                choice.n_environments,
-                args.samples,
-                args.epsilon,
-                rank=choice.rank,
-                seed=args.seed,
-                workers=workers,
-                checkpoint=checkpoint,
-                resume=args.resume,
-                progress=not args.no_progress,
-                reference=reference_from_args(args, family),
-                family=family,
-                dense_check=args.dense_check,
-                batch_size=args.batch_size,
-            )
+        res = run_calibration(
+            choice.n_environments,
+            args.samples,
+            args.epsilon,
+            rank=choice.rank,
+            seed=args.seed,
+            workers=workers,
+            checkpoint=checkpoint,
+            resume=args.resume,
+            progress=not args.no_progress,
+            reference=reference_from_args(args, family),
+            family=family,
+            dense_check=args.dense_check,
+            batch_size=args.batch_size,
+        )
     except KeyboardInterrupt:
         print(f"nmpc-gap calibrate: interrupted; finished batches are in {checkpoint}; run the "
               "same command with --resume to continue", file=sys.stderr)
