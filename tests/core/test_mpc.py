@@ -194,13 +194,14 @@ def test_act_plans_from_the_exact_state_in_info():
     others = np.array(scene.others) + [0.3, 0.0, 0.0]
     info = {"scene": scene, "agent_state": exact, "others_state": others}
     u = PercentileMPC(rng=0).act(obs, info)
-    np.testing.assert_array_equal(u, PercentileMPC(rng=0).solve(exact, scene, others).control)
+    control = PercentileMPC(rng=0).solve(exact, scene, others).control
+    np.testing.assert_array_equal(u, control.astype(np.float32))  # act: the action space's dtype
     assert not np.allclose(u, PercentileMPC(rng=0).solve(obs["agent"], scene,
                                                          obs["others"]).control)
     # without the exact state, the observation is used
     u_obs = PercentileMPC(rng=0).act(obs, {"scene": scene})
-    np.testing.assert_array_equal(
-        u_obs, PercentileMPC(rng=0).solve(obs["agent"], scene, obs["others"]).control)
+    np.testing.assert_array_equal(u_obs, PercentileMPC(rng=0).solve(
+        obs["agent"], scene, obs["others"]).control.astype(np.float32))
     with pytest.raises(ValueError, match="act needs"):
         PercentileMPC().act({"agent": obs["agent"]}, {"scene": scene})
 
