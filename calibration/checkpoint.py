@@ -217,10 +217,10 @@ class Checkpoint:
                 if not (isinstance(i, int) and 0 <= i < self.n_environments):
                     raise CheckpointError(f"checkpoint {self.path} line {lineno}: environment "
                                           f"index {i!r} outside 0..{self.n_environments - 1}")
-                if i in self.records:
+                if i in self.records and self.records[i].get("ok"):
                     raise CheckpointError(f"checkpoint {self.path} line {lineno}: environment "
                                           f"{i} recorded twice")
-                self.records[i] = rec
+                self.records[i] = rec  # a later line may retry a failed environment
 
     # ------------------------------------------------------------------ writing
     def append(self, records: list[dict[str, Any]]) -> None:
@@ -229,7 +229,7 @@ class Checkpoint:
             return
         indices = [int(r["index"]) for r in records]
         for i in indices:
-            if i in self.records:
+            if i in self.records and self.records[i].get("ok"):
                 raise CheckpointError(f"environment {i} is already in checkpoint {self.path}")
         digest = line_digest(self._last, indices, records)
         line = canonical_json({"indices": indices, "records": records, "sha256": digest}) + "\n"

@@ -116,7 +116,8 @@ def execute(
     ckpt = _open_checkpoint(spec, checkpoint, resume)
     if ckpt is not None:  # resumed records must be reproducible (checkpoint.spot_check)
         ckpt.spot_check(functools.partial(run_environments, spec))
-    done = dict(ckpt.records) if ckpt is not None else {}
+    # a failed environment is computed again (its record replaced by a later line)
+    done = {i: r for i, r in ckpt.records.items() if r.get("ok")} if ckpt is not None else {}
     todo = [i for i in range(spec.n_environments) if i not in done]
     bs = batch_size if batch_size is not None else default_batch_size(len(todo),
                                                                       max(n_workers, 2))

@@ -39,6 +39,11 @@ def _quick_record(spec: Any, index: int) -> dict[str, Any]:
     return {"index": index, "ok": False, "reason": "test record", "seconds": 0.0}
 
 
+def _ok_record(spec: Any, index: int) -> dict[str, Any]:
+    """A successful record without content (only the machinery looks at it)."""
+    return {"index": index, "ok": True, "reason": None, "seconds": 0.0}
+
+
 def _without_timing(cert: Any) -> dict[str, Any]:
     d = cert.to_dict()
     d.pop("timing")
@@ -91,10 +96,12 @@ def test_a_worker_that_keeps_dying_stops_the_run_and_resume_continues(n_environm
     kept = len(ckpt.read_text().splitlines()) - 1
     assert kept <= n_environments - 1  # finished batches were checkpointed before the stop
 
-    monkeypatch.setattr(environments, "compute_environment", _quick_record)
+    monkeypatch.setattr(environments, "compute_environment", _ok_record)
     records, timing = execute(spec, workers=2, batch_size=1, checkpoint=ckpt, progress=False)
     assert [r["index"] for r in records] == list(range(n_environments))
-    assert timing["environments_resumed"] == kept
+    # the checkpoint's records were failed ones (_quick_record): --resume computes them again
+    assert timing["environments_resumed"] == 0 and all(r["ok"] for r in records)
+    assert kept >= 0
 
 
 def test_the_pool_has_no_more_workers_than_batches(monkeypatch):
@@ -138,3 +145,27 @@ def test_a_valid_checkpoint_path_is_not_created_by_a_refused_run(tmp_path, fast_
     with pytest.raises(ValueError, match="batch_size"):
         run_calibration(3, 300, 0.1, checkpoint=ckpt, batch_size=0, **fast_kwargs)
     assert not ckpt.parent.exists()
+
+
+def test_resume_retries_a_failed_environment(tmp_path, monkeypatch):
+    """Issue 25, finding 9: a failed record in a checkpoint is computed again by --resume (a
+    transient failure heals; a deterministic one fails the same way again), and the
+    replacement line is what a later resume reads."""
+    spec = make_spec(4, 300)
+    failed_once: list[int] = []
+
+    def fails_once(spec: Any, index: int) -> dict[str, Any]:
+        if index == 2 and not failed_once:
+            failed_once.append(index)
+            return {"index": 2, "ok": False, "reason": "transient", "seconds": 0.0}
+        return _ok_record(spec, index)
+
+    monkeypatch.setattr(environments, "compute_environment", fails_once)
+    ckpt = tmp_path / "ck.jsonl"
+    records, _ = execute(spec, workers=1, checkpoint=ckpt, progress=False)
+    assert not records[2]["ok"]
+    records, timing = execute(spec, workers=1, checkpoint=ckpt, progress=False)
+    assert records[2]["ok"] and timing["environments_resumed"] == 3
+    assert timing["environments_computed"] == 1
+    records, timing = execute(spec, workers=1, checkpoint=ckpt, progress=False)
+    assert all(r["ok"] for r in records) and timing["environments_resumed"] == 4
