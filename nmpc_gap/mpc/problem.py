@@ -182,6 +182,57 @@ class StepProblem:
                              "samples (a NaN state from dynamics propagates here)")
         return v
 
+    # --------------------------------------------- structure (for constrained references)
+    def structure(self, Z: Any) -> tuple[np.ndarray, np.ndarray]:
+        """``(objective, constraint_values)`` of decisions ``Z`` (n, dz) from one rollout: the
+        user's cost ``(n,)`` without the flat infeasibility penalty, and every constraint value
+        ``(n, m)`` (a per-step constraint gives ``horizon`` columns, a per-rollout one 1, in the
+        order of ``constraints``; ``m = 0`` without constraints). ``>= 0`` is feasible, and the
+        row minimum is :meth:`margin`. Non-finite values raise as in :meth:`cost`."""
+        Z = self._decisions(Z)
+        n = Z.shape[0]
+        traj = self.rollout(Z)
+        m, p = self.model, self.params
+        raw = m.cost(p, traj, Z)
+        if not is_output(raw, (n,)):
+            raw = check_output(raw, (n,), m.cost.name,
+                               f" for traj of shape {traj.shape} and Z of shape {Z.shape}")
+        raw = check_costs(raw, n, nan_policy=m.nan_policy, name=m.cost.name)
+        cols = [self._constraint_columns(h, traj, Z) for h in m.constraints]
+        G = np.concatenate(cols, axis=1) if cols else np.empty((n, 0))
+        return raw, G
+
+    def objective(self, Z: Any) -> np.ndarray:
+        """The user's cost of decisions ``Z`` (n,), feasible or not (no flat penalty)."""
+        return self.structure(Z)[0]
+
+    def constraint_values(self, Z: Any) -> np.ndarray:
+        """Every constraint value of decisions ``Z``, ``(n, m)``, ``>= 0`` feasible (see
+        :meth:`structure`); ``constraint_values(Z).min(axis=1)`` is :meth:`margin`."""
+        return self.structure(Z)[1]
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(low, high)`` of the decision space if it is a box (has ``low``/``high``), else
+        None."""
+        low, high = getattr(self.space, "low", None), getattr(self.space, "high", None)
+        if low is None or high is None:
+            return None
+        return np.array(low, dtype=float), np.array(high, dtype=float)
+
+    def _constraint_columns(self, h: UserFunction, traj: np.ndarray, Z: np.ndarray
+                            ) -> np.ndarray:
+        n, H = Z.shape[0], self.horizon
+        v = h(self.params, traj, Z)
+        if getattr(v, "shape", None) == (n, H):
+            v = check_output(v, (n, H), h.name)
+        else:
+            v = check_output(v, (n,), h.name, expected=f"({n},) or ({n}, {H}) (one per step)")
+            v = v[:, None]
+        if np.isnan(v).any():
+            raise ValueError(f"{h.name} returned {int(np.isnan(v).sum())} NaN value(s) for {n} "
+                             "samples (a NaN state from dynamics propagates here)")
+        return np.asarray(v, dtype=float)
+
     def cost(self, Z: Any) -> np.ndarray:
         """Augmented cost ``J(Z)`` (n,): the cost where every constraint is >= 0, else
         ``infeasible_cost`` (eq. NMPC-B)."""
