@@ -7,7 +7,10 @@ and builds the controller it certifies with ``controller(n_samples)``:
 * :class:`BicycleCorridor` (:mod:`.bicycle`): a kinematic bicycle in a corridor with moving
   circular obstacles, control-sequence decisions;
 * :class:`DoubleIntegratorObstacles` (:mod:`.double_integrator`): a double integrator reaching
-  a point around circular obstacles, a waypoint tracked by a PD law.
+  a point around circular obstacles, a waypoint tracked by a PD law;
+* :class:`Doorway` (:mod:`.doorway`) and :class:`KinkedCorridor` (:mod:`.kinked_corridor`): the
+  README's unicycle through a narrow door / along a narrow corridor with a kink, narrow optima
+  in 16 dimensions that test a reference (issue 24).
 
 The models are those of ``examples/`` (which import them from here).
 
@@ -21,6 +24,8 @@ Example::
 from __future__ import annotations
 
 from nmpc_gap.families.bicycle import BicycleCorridor
+from nmpc_gap.families.doorway import Doorway
 from nmpc_gap.families.double_integrator import DoubleIntegratorObstacles
+from nmpc_gap.families.kinked_corridor import KinkedCorridor
 
-__all__ = ["BicycleCorridor", "DoubleIntegratorObstacles"]
+__all__ = ["BicycleCorridor", "DoubleIntegratorObstacles", "Doorway", "KinkedCorridor"]

@@ -162,7 +162,7 @@ class _Hasher:
         if _is_library(code, fn.__module__):
             self.put("libfunction", _qualname(fn).encode())
             return
-        self.put("function", fn.__qualname__.encode())
+        self.put("function")  # not its name: renaming changes no model
         self.code(code, depth, fn.__doc__)
         self.value(fn.__defaults__, depth)
         self.value(fn.__kwdefaults__, depth)
