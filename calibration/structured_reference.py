@@ -65,13 +65,13 @@ class StructuredReferenceSettings:
 
     n_samples: int = 4000
     """Uniform samples (scored by objective and constraints)."""
-    n_best: int = 6
+    n_best: int = 8
     """Starts: best distinct feasible samples."""
-    n_merit: int = 4
+    n_merit: int = 6
     """Starts: best infeasible samples by the merit ``f + merit_weight * violation``."""
-    n_clusters: int = 6
+    n_clusters: int = 10
     """Starts: best sample (by merit) of each k-means cluster of predicted trajectories."""
-    n_random: int = 3
+    n_random: int = 6
     """Starts: random feasible samples."""
     merit_weight: float = 10.0
     """Cost units per unit of summed constraint violation, for choosing starts."""
