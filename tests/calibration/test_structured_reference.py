@@ -69,6 +69,7 @@ def test_settings_round_trip_and_protocol():
     assert isinstance(StructuredReference(FAST), Reference)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("family", [GoalPastObstacle(), BicycleCorridor()],
                          ids=["readme", "bicycle"])
 def test_readme_and_bicycle_not_beaten(family):
