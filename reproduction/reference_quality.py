@@ -20,6 +20,7 @@ N_p = 300, the new and old defaults, and on fresh ones the strong multistart. Re
 
 from __future__ import annotations
 
+import glob
 import json
 import os
 import sys
@@ -124,7 +125,7 @@ def column(d, key):
 
 def tables():
     from nmpc_gap.certify.repeated import RepeatedGapCertificate
-    val = load([f"{OUT}/coverage_val_0_1000.json"])
+    val = [r for f in sorted(glob.glob(f"{OUT}/coverage_val_*.json")) for r in load([f])]
     fam = {"doorway (fresh)": val}
     for name, label in [("kinked", "kinked corridor"), ("readme", "README family"),
                         ("bicycle", "BicycleCorridor")]:
