@@ -45,16 +45,22 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from nmpc_gap.calibration.arena_family import ArenaFamily, ClosedLoopSettings
+from nmpc_gap.calibration.checked_reference import StrongReference, StructuredReference
 from nmpc_gap.calibration.checkpoint import Checkpoint, CheckpointError
 from nmpc_gap.calibration.driver import calibrate, run_calibration
 from nmpc_gap.calibration.executors import DaskExecutor
 from nmpc_gap.calibration.family import load_family
-from nmpc_gap.calibration.family_reference import FamilyReferenceSettings, default_reference
+from nmpc_gap.calibration.family_reference import FamilyReferenceSettings
 from nmpc_gap.calibration.options import CalibrationOptions, ExecutionOptions
 from nmpc_gap.calibration.ranks import ConfidenceUnreachableError, RankChoice, choose_rank
 from nmpc_gap.calibration.references import Reference, ReferenceResult
 from nmpc_gap.calibration.run import CalibrationRun
 from nmpc_gap.calibration.spec import DenseCheckSettings
+from nmpc_gap.calibration.strong_check import StrongCheckSettings
+from nmpc_gap.calibration.structured_reference import (
+    StructuredReferenceSettings,
+    default_reference,
+)
 from nmpc_gap.calibration.validation import (
     ValidationResult,
     save_validation,
@@ -97,6 +103,10 @@ __all__ = [
     "ArenaReference",
     "ArenaSearchResult",
     "Reference",
+    "StrongCheckSettings",
+    "StrongReference",
+    "StructuredReference",
+    "StructuredReferenceSettings",
     "default_reference",
     "FamilyReferenceSettings",
     "load_family",

@@ -155,7 +155,9 @@ def reference_figures(records: Sequence[dict[str, Any]], k: int,
         **improvement_figures(ok, k, DENSE_THRESHOLD, key),
         **(summarize(ok, k) if callable(summarize) else {}),
         "percentile_beat_search": beat_search_figures(ok, k),
-        "dense_check": dense_figures(ok, k, spec, DENSE_THRESHOLD, DENSE_TARGET),
+        "dense_check": dense_figures(ok, k, spec, float(getattr(ref, "check_threshold",
+                                                                 DENSE_THRESHOLD)),
+                                     DENSE_TARGET),
     }
 
 

@@ -129,6 +129,9 @@ class ArenaFamily:
     name: ClassVar[str] = ARENA_FAMILY
     units: ClassVar[str] = "m"
     reference_settings_type: ClassVar[type] = ReferenceSettings
+    fingerprinted: ClassVar[bool] = False
+    """Its problems are the package's own code, bound by the controller's configuration and the
+    package version (no code fingerprint)."""
     is_the_papers: ClassVar[bool] = True
     """The paper's problem (its rank-1 certificate is "the paper's")."""
 

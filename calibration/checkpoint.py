@@ -58,7 +58,7 @@ KIND = "nmpc_gap.calibration.checkpoint"
 FORMAT = 2
 SPOT_CHECKS = 3
 """Finished environments recomputed on resume (:meth:`Checkpoint.spot_check`)."""
-UNCHECKED_FIELDS = ("seconds",)
+UNCHECKED_FIELDS = ("seconds", "reference_seconds")
 """Record fields that differ between two computations of one environment (wall clock)."""
 SPOT_RTOL = 1e-9
 SPOT_ATOL = 1e-12

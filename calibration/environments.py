@@ -76,12 +76,15 @@ def _fields(spec: RunSpec, index: int) -> dict[str, Any]:
         rec["reference"].append(min(best, j_star))
         rec["gap"].append(j_star - min(best, j_star))
         rec["search_value"].append(ref.value)
-        rec["best_sample"].append(float(ref.figures.get("best_sample", ref.value)))
+        sample = ref.figures.get("best_sample")
+        rec["best_sample"].append(ref.value if sample is None else float(sample))
         rec["source"].append("percentile" if j_star < best else source)
         rec["reference_x"].append(_list(x) if j_star < best else _list(best_x))
         rec["percentile_x"].append(_list(x))
-        extras.append({**{k: v for k, v in ref.figures.items() if k != "best_sample"},
-                       **fam.describe(p, rec["reference_x"][-1])})
+        figures = {k: v for k, v in ref.figures.items() if k != "best_sample"}
+        if "time" in figures:  # wall clock: recorded, not compared on resume
+            figures["reference_seconds"] = figures.pop("time")
+        extras.append({**figures, **fam.describe(p, rec["reference_x"][-1])})
     for key in extras[0] if extras else ():
         rec[key] = [e.get(key) for e in extras]
     out: dict[str, Any] = dict(rec)

@@ -12,10 +12,13 @@ the default stated here (what every family without it gets):
   :func:`~nmpc_gap.percentile_minimize` of ``problem.cost`` over ``problem.space``, with the
   problem's ``tie_break`` if it has one, as :meth:`~nmpc_gap.SamplingMPC.solve` does);
 * ``describe(posed, reference_x) -> dict``: extra per-``N_p`` record fields (default none);
-* ``default_reference()`` / ``reference_from_dict(settings)`` / ``reference_settings_type``:
-  the reference when the caller passes none, the one a certificate's settings describe, and
-  the settings class ``reference=`` may be (default: the family's own ``reference`` if any,
-  else :class:`~nmpc_gap.calibration.family_reference.SampledReference`);
+* ``default_reference()`` / ``reference_from_settings(settings)`` / ``reference_settings_type``:
+  the reference when the caller passes none, the one given settings describe, and the settings
+  class ``reference=`` may be (default: the family's own ``reference`` if any, else
+  :class:`~nmpc_gap.calibration.checked_reference.StructuredReference`, the constrained
+  multistart checked by an independent larger one;
+  :class:`~nmpc_gap.calibration.family_reference.FamilyReferenceSettings` select the sampled
+  search of nmpc-gap <= 0.1);
 * ``certificate_config(n_samples)``, ``certificate_fields()``, ``states``, ``key()``,
   ``reference_context()``, ``gap_extras(ok, k)``: what the certificate and the checkpoint
   header record (defaults: :func:`~nmpc_gap.mpc.family.family_config`, the name and identity
@@ -40,6 +43,7 @@ from typing import Any
 
 import numpy as np
 
+from nmpc_gap.calibration.checked_reference import StructuredReference
 from nmpc_gap.calibration.family_reference import (
     FamilyMethodReference,
     FamilyReferenceSettings,
@@ -48,6 +52,7 @@ from nmpc_gap.calibration.family_reference import (
     checked_problem,
 )
 from nmpc_gap.calibration.streams import SCENE_STREAM, EnvironmentStreams
+from nmpc_gap.calibration.structured_reference import StructuredReferenceSettings
 from nmpc_gap.certify.percentile import percentile_minimize
 from nmpc_gap.mpc.family import family_config, family_name, identity_hash, stated_configuration
 
@@ -65,15 +70,19 @@ class Posed:
     context: Any = None
 
 
-def _reference_of(family: Any, settings: FamilyReferenceSettings | None = None) -> Any:
+def _reference_of(family: Any, settings: Any = None) -> Any:
     """The family's own reference (an object with ``optimum``, or its ``reference`` method),
-    else :class:`SampledReference`."""
+    else the reference ``settings`` give (default: :class:`StructuredReference`, the
+    constrained multistart; :class:`FamilyReferenceSettings`: the sampled search)."""
     own = getattr(family, "reference", None)
     if own is not None and callable(getattr(own, "optimum", None)):
         return own
     if callable(own):
-        return FamilyMethodReference(settings or FamilyReferenceSettings(), family=family)
-    return SampledReference(settings or FamilyReferenceSettings())
+        sampled = settings if isinstance(settings, FamilyReferenceSettings) else None
+        return FamilyMethodReference(sampled or FamilyReferenceSettings(), family=family)
+    if isinstance(settings, FamilyReferenceSettings):
+        return SampledReference(settings)
+    return StructuredReference(settings or StructuredReferenceSettings())
 
 
 @dataclass(frozen=True)
@@ -145,22 +154,34 @@ class FamilySpec:
         return fn() if fn is not None else _reference_of(self.obj)
 
     @property
-    def reference_settings_type(self) -> type:
-        """The settings class ``reference=`` may be for this family."""
-        return getattr(self.obj, "reference_settings_type", FamilyReferenceSettings)
+    def reference_settings_types(self) -> tuple[type, ...]:
+        """The settings classes ``reference=`` may be for this family (the first: its
+        default's)."""
+        own = getattr(self.obj, "reference_settings_type", None)
+        return (own,) if own is not None else (StructuredReferenceSettings,
+                                                FamilyReferenceSettings)
 
     def reference_from_settings(self, settings: Any) -> Any:
-        """The reference ``settings`` (an instance of :attr:`reference_settings_type`) give."""
-        kind = self.reference_settings_type
-        if not isinstance(settings, kind):
-            raise TypeError(f"reference for family {self.name!r} must be {kind.__name__} or an "
-                            f"object with optimum(problem, rng), got {type(settings).__name__}")
+        """The reference ``settings`` (of :attr:`reference_settings_types`) give."""
+        kinds = self.reference_settings_types
+        if not isinstance(settings, kinds):
+            raise TypeError(f"reference for family {self.name!r} must be "
+                            f"{' or '.join(k.__name__ for k in kinds)} or an object with "
+                            f"optimum(problem, rng), got {type(settings).__name__}")
         fn = self._hook("reference_from_settings")
         return fn(settings) if fn is not None else _reference_of(self.obj, settings)
 
     def reference_from_dict(self, data: dict[str, Any]) -> Any:
-        """The reference a certificate's ``reference["settings"]`` describe."""
-        return self.reference_from_settings(self.reference_settings_type.from_dict(data))
+        """The reference a certificate's ``reference["settings"]`` describe (by its
+        ``kind``)."""
+        kinds = self.reference_settings_types
+        kind = next((k for k in kinds if k().to_dict().get("kind") == data.get("kind")),
+                    kinds[0])
+        settings = kind.from_dict({k: v for k, v in data.items() if k != "check"})
+        ref = self.reference_from_settings(settings)
+        if "check" in data and isinstance(ref, StructuredReference):
+            ref = StructuredReference.from_dict(data)
+        return ref
 
     # -------------------------------------------------------------- what is recorded
     @property

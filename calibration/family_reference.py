@@ -9,7 +9,7 @@ For a problem with ``.cost(Z) -> (n,)`` and ``.space`` (:mod:`nmpc_gap.mpc.famil
    (one vectorised cost call per gradient); on another continuous space (no ``size``),
    Nelder-Mead with points outside the space scored ``inf``, so the best iterate stays inside;
    finite spaces (``Permutations``, ``Finite``) are not polished; then a vectorised local
-   search from the polished points (:func:`_zoom`: shrinking boxes, one cost call per round),
+   search from the polished points (:func:`local_zoom`: shrinking boxes, one cost call per round),
    which resolves kinks where L-BFGS-B stops;
 3. reports ``value`` = the lowest cost of every point evaluated (samples and every polish
    iterate), so a gap ``J(s*) - min(value, J(s*))`` is never negative.
@@ -17,7 +17,9 @@ For a problem with ``.cost(Z) -> (n,)`` and ``.space`` (:mod:`nmpc_gap.mpc.famil
 :class:`SampledReference` is this search as a :class:`~nmpc_gap.calibration.references.Reference`
 (its quality check: the best of ``n_points`` fresh uniform samples against the reference), and
 :class:`FamilyMethodReference` a family's own ``reference(problem, rng)`` as one.
-:func:`default_reference` is the package's default reference of any family problem.
+:func:`~nmpc_gap.calibration.structured_reference.default_reference` (a constrained
+multistart) is now the package's default; this search is ``FamilyReferenceSettings``'s
+(``--reference sampled``) and the fallback for a problem without structure.
 
 Every cost is checked (:func:`checked_cost`): a wrong shape or a non-finite value raises, and
 the environment is then recorded as failed.
@@ -35,11 +37,11 @@ from scipy.optimize import minimize
 from threadpoolctl import threadpool_limits
 
 from nmpc_gap.calibration.references import ReferenceResult, uniform_dense_check
-from nmpc_gap.certify._validation import as_generator, check_positive_float, check_positive_int
+from nmpc_gap.certify._validation import check_positive_float, check_positive_int
 
 __all__ = ["FamilyReferenceSettings", "FamilyReference", "SampledReference",
            "FamilyMethodReference", "checked_problem", "checked_cost", "family_reference",
-           "default_reference", "DEFAULT_METHOD"]
+           "BestSoFar", "distinct_starts", "local_zoom", "DEFAULT_METHOD"]
 
 DEFAULT_METHOD = (
     "best of n_samples uniform samples; scipy.optimize.minimize from the top_k distinct samples "
@@ -139,7 +141,7 @@ def checked_cost(problem: Any, Z: np.ndarray) -> np.ndarray:
     return J
 
 
-class _Best:
+class BestSoFar:
     """The lowest cost over every point evaluated."""
 
     def __init__(self, problem: Any) -> None:
@@ -161,7 +163,7 @@ def _scale(space: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
     return np.asarray(low, dtype=float), np.asarray(high, dtype=float)
 
 
-def _distinct(U: np.ndarray, J: np.ndarray, k: int, radius: float, width: np.ndarray | None
+def distinct_starts(U: np.ndarray, J: np.ndarray, k: int, radius: float, width: np.ndarray | None
               ) -> list[int]:
     """Indices of up to ``k`` best samples pairwise at least ``radius`` apart (scaled)."""
     P = U / width if width is not None else U
@@ -174,7 +176,7 @@ def _distinct(U: np.ndarray, J: np.ndarray, k: int, radius: float, width: np.nda
     return chosen
 
 
-def _lbfgsb(best: _Best, z0: np.ndarray, low: np.ndarray, high: np.ndarray,
+def _lbfgsb(best: BestSoFar, z0: np.ndarray, low: np.ndarray, high: np.ndarray,
             s: FamilyReferenceSettings) -> Any:
     h = s.step * (high - low)
     eye = np.eye(z0.size)
@@ -189,7 +191,7 @@ def _lbfgsb(best: _Best, z0: np.ndarray, low: np.ndarray, high: np.ndarray,
                     options={"maxiter": s.max_iter})
 
 
-def _nelder_mead(best: _Best, z0: np.ndarray, space: Any, s: FamilyReferenceSettings) -> Any:
+def _nelder_mead(best: BestSoFar, z0: np.ndarray, space: Any, s: FamilyReferenceSettings) -> Any:
     def fun(z: np.ndarray) -> float:
         if not bool(np.asarray(space.contains(z[None, :])).reshape(-1)[0]):
             return math.inf
@@ -198,7 +200,7 @@ def _nelder_mead(best: _Best, z0: np.ndarray, space: Any, s: FamilyReferenceSett
     return minimize(fun, z0, method="Nelder-Mead", options={"maxiter": s.max_iter})
 
 
-def _zoom(best: _Best, C: np.ndarray, space: Any, low: np.ndarray | None,
+def local_zoom(best: BestSoFar, C: np.ndarray, space: Any, low: np.ndarray | None,
           high: np.ndarray | None, rng: np.random.Generator, s: FamilyReferenceSettings) -> None:
     """Vectorised local search from each row of ``C``: every round draws ``local_samples``
     points in a box around each incumbent (one cost call for all), an incumbent moves to a
@@ -234,7 +236,7 @@ def family_reference(problem: Any, settings: FamilyReferenceSettings,
     """The reference optimum of ``problem`` (module docstring)."""
     s = settings
     space = problem.space
-    best = _Best(problem)
+    best = BestSoFar(problem)
     U = np.asarray(space.sample(s.n_samples, rng), dtype=float)
     JU = best.cost(U)
     best_sample = float(JU.min())
@@ -244,7 +246,7 @@ def family_reference(problem: Any, settings: FamilyReferenceSettings,
     if continuous and s.top_k:
         sample_best = best.value
         ends: list[np.ndarray] = []
-        for i in _distinct(U, JU, s.top_k, s.distinct_radius,
+        for i in distinct_starts(U, JU, s.top_k, s.distinct_radius,
                            None if low is None else high - low):
             with threadpool_limits(limits=1, user_api="blas"):
                 res = (_lbfgsb(best, U[i], low, high, s) if low is not None
@@ -254,7 +256,7 @@ def family_reference(problem: Any, settings: FamilyReferenceSettings,
             out["values"].append(float(res.fun) if math.isfinite(res.fun) else best.value)
             ends.append(np.clip(res.x, low, high) if low is not None else res.x)
         if ends and s.local_rounds:
-            _zoom(best, np.array(ends, dtype=float), space, low, high, rng, s)
+            local_zoom(best, np.array(ends, dtype=float), space, low, high, rng, s)
         source = "polish" if best.value < sample_best else "samples"
     else:
         source = "samples"
@@ -331,11 +333,3 @@ def _figures(r: FamilyReference) -> dict[str, Any]:
     return {"best_sample": r.best_sample_value, "polish_success": r.polish_success,
             "polish_iterations": r.polish_iterations, "polish_values": r.polish_values,
             "n_evaluations": r.n_evaluations}
-
-
-def default_reference(problem: Any, rng: int | np.random.Generator | None = None,
-                      settings: FamilyReferenceSettings | None = None) -> ReferenceResult:
-    """The package's default reference optimum of a family problem (``.cost`` and ``.space``):
-    :class:`SampledReference` with ``settings``; ``.value`` and ``.x`` of the result."""
-    return SampledReference(settings or FamilyReferenceSettings()).optimum(problem,
-                                                                           as_generator(rng))

@@ -39,16 +39,16 @@ from scipy.optimize import minimize
 from threadpoolctl import threadpool_limits
 
 from nmpc_gap.calibration.family_reference import (
+    BestSoFar,
     FamilyReferenceSettings,
-    _Best,
-    _distinct,
+    distinct_starts,
     family_reference,
 )
 from nmpc_gap.calibration.structured_reference import (
-    _cluster_starts,
-    _slsqp,
-    _Structure,
+    StructureEvaluator,
+    cluster_starts,
     has_structure,
+    slsqp_from,
 )
 from nmpc_gap.certify._validation import (
     as_generator,
@@ -129,7 +129,7 @@ class StrongCheckSettings:
         return cls(**d)
 
 
-def _penalised(problem: Any, h: np.ndarray, margin: float, ev: _Structure):
+def _penalised(problem: Any, h: np.ndarray, margin: float, ev: StructureEvaluator):
     """``fun(z, mu) -> (value, gradient)`` of the penalty function, one call per gradient."""
 
     def fun(z: np.ndarray, mu: float) -> tuple[float, np.ndarray]:
@@ -172,14 +172,14 @@ def _penalty_multistart(problem: Any, g: np.random.Generator, s: StrongCheckSett
                         ) -> tuple[float, np.ndarray | None, dict[str, Any]]:
     low, high = problem.bounds()
     width = high - low
-    best = _Best(problem)
+    best = BestSoFar(problem)
     U = np.asarray(problem.space.sample(s.n_samples, g), dtype=float)
     best.cost(U)
-    ev = _Structure(problem, low, high, s)
+    ev = StructureEvaluator(problem, low, high, s)
     f, G = ev(U)
     merit = f + s.merit_weight * np.maximum(0.0, -G).sum(axis=1)
-    idx = _distinct(U, merit, s.n_starts, s.distinct_radius, width)
-    idx += [i for i in _cluster_starts(problem, U, merit, s.n_clusters, g) if i not in idx]
+    idx = distinct_starts(U, merit, s.n_starts, s.distinct_radius, width)
+    idx += [i for i in cluster_starts(problem, U, merit, s.n_clusters, g) if i not in idx]
     starts = np.vstack([U[idx], low + width * g.random((s.n_random, U.shape[1]))])
     fun = _penalised(problem, s.fd_step * width, s.feasibility_margin, ev)
     statuses: dict[str, int] = {}
@@ -192,7 +192,7 @@ def _penalty_multistart(problem: Any, g: np.random.Generator, s: StrongCheckSett
                 res = minimize(fun, z, args=(mu,), jac=True, method="L-BFGS-B", bounds=bounds,
                                options={"maxiter": s.max_iter})
             z = np.clip(res.x, low, high)
-        res = _slsqp(ev, z, low, high, G.shape[1], s)
+        res = slsqp_from(ev, z, low, high, G.shape[1], s)
         statuses[str(res.message)] = statuses.get(str(res.message), 0) + 1
         ends.append(np.clip(res.x, low, high))
     best.cost(np.array(ends))  # the problem's own cost of every end, one call
@@ -272,3 +272,4 @@ def check_gate(n_checked: int, n_beaten: int, target_share: float, confidence: f
                   "(--reference, or a family's own reference) or a stronger budget, and "
                   "recalibrate")
     return GateResult(True, share, upper, f"refused: {head}; {remedy}", n, k, t, c)
+

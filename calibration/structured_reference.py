@@ -37,12 +37,12 @@ from scipy.optimize import minimize
 from threadpoolctl import threadpool_limits
 
 from nmpc_gap.calibration.family_reference import (
+    BestSoFar,
     FamilyReferenceSettings,
-    _Best,
-    _distinct,
-    _zoom,
     checked_cost,
+    distinct_starts,
     family_reference,
+    local_zoom,
 )
 from nmpc_gap.calibration.references import ReferenceResult
 from nmpc_gap.certify._validation import (
@@ -52,7 +52,7 @@ from nmpc_gap.certify._validation import (
     check_positive_int,
 )
 
-__all__ = ["StructuredReferenceSettings", "StructuredReference", "default_reference",
+__all__ = ["StructuredReferenceSettings", "default_reference",
            "has_structure", "STRUCTURED_METHOD", "SAMPLING_METHOD"]
 
 STRUCTURED_METHOD = "constrained-multistart-slsqp"
@@ -130,7 +130,7 @@ def has_structure(problem: Any) -> bool:
         getattr(problem, "bounds", None)) and problem.bounds() is not None
 
 
-class _Structure:
+class StructureEvaluator:
     """``structure(Z)`` with counts, and a cache of one central-difference batch per point."""
 
     def __init__(self, problem: Any, low: np.ndarray, high: np.ndarray, s: Any) -> None:
@@ -176,7 +176,7 @@ def _violation(G: np.ndarray) -> np.ndarray:
     return np.maximum(0.0, -G).sum(axis=1) if G.shape[1] else np.zeros(G.shape[0])
 
 
-def _cluster_starts(problem: Any, U: np.ndarray, merit: np.ndarray, k: int,
+def cluster_starts(problem: Any, U: np.ndarray, merit: np.ndarray, k: int,
                     rng: np.random.Generator) -> list[int]:
     """The best-merit sample of each of ``k`` k-means clusters of the predicted trajectories
     of the better half of the samples (scaled per coordinate)."""
@@ -214,20 +214,20 @@ def _starts(problem: Any, U: np.ndarray, f: np.ndarray, G: np.ndarray, width: np
                 kinds[kind] = kinds.get(kind, 0) + 1
 
     if feas_idx.size:
-        best = _distinct(U[feas_idx], f[feas_idx], s.n_best, s.distinct_radius, width)
+        best = distinct_starts(U[feas_idx], f[feas_idx], s.n_best, s.distinct_radius, width)
         add("best", [int(feas_idx[i]) for i in best])
     infeas = np.flatnonzero(~feasible)
     if infeas.size and s.n_merit:
         order = infeas[np.argsort(merit[infeas], kind="stable")]
         add("merit", [int(i) for i in order[: 4 * s.n_merit]][: s.n_merit])
-    add("cluster", _cluster_starts(problem, U, merit, s.n_clusters, rng))
+    add("cluster", cluster_starts(problem, U, merit, s.n_clusters, rng))
     if feas_idx.size and s.n_random:
         add("random", [int(i) for i in rng.choice(feas_idx, min(s.n_random, feas_idx.size),
                                                    replace=False)])
     return chosen, kinds
 
 
-def _slsqp(ev: _Structure, z0: np.ndarray, low: np.ndarray, high: np.ndarray, m: int,
+def slsqp_from(ev: StructureEvaluator, z0: np.ndarray, low: np.ndarray, high: np.ndarray, m: int,
            s: StructuredReferenceSettings) -> Any:
     cons = [] if m == 0 else [{"type": "ineq", "fun": lambda z: ev.value(z)[1],
                                "jac": lambda z: ev.gradient(z)[1]}]
@@ -238,7 +238,7 @@ def _slsqp(ev: _Structure, z0: np.ndarray, low: np.ndarray, high: np.ndarray, m:
                         options={"maxiter": s.max_iter, "ftol": s.ftol})
 
 
-def _confirmed(best: _Best, problem: Any, x: np.ndarray, z0: np.ndarray,
+def _confirmed(best: BestSoFar, problem: Any, x: np.ndarray, z0: np.ndarray,
                start_feasible: bool) -> tuple[float, bool]:
     """``(problem.cost, repaired)`` of end ``x``; an infeasible end is pulled back toward a
     feasible start (the feasible point of 16 on the segment closest to ``x``)."""
@@ -250,17 +250,6 @@ def _confirmed(best: _Best, problem: Any, x: np.ndarray, z0: np.ndarray,
     P = x[None, :] + t[:, None] * (z0 - x)[None, :]
     best.cost(P)  # recorded in best if lower (the problem's cost is the ground truth)
     return J, True
-
-
-@dataclass(frozen=True, eq=False)
-class StructuredReference:
-    """A reference object (``optimum(problem, rng)``, the protocol of
-    :mod:`~nmpc_gap.calibration.references`) with these settings."""
-
-    settings: StructuredReferenceSettings = field(default_factory=StructuredReferenceSettings)
-
-    def optimum(self, problem: Any, rng: np.random.Generator) -> ReferenceResult:
-        return default_reference(problem, rng, settings=self.settings)
 
 
 def default_reference(problem: Any, rng: Any = None, *,
@@ -280,8 +269,8 @@ def default_reference(problem: Any, rng: Any = None, *,
             "best_sample": ref.best_sample_value})
     low, high = problem.bounds()
     width = high - low
-    ev = _Structure(problem, low, high, s)
-    best = _Best(problem)
+    ev = StructureEvaluator(problem, low, high, s)
+    best = BestSoFar(problem)
     U = np.asarray(problem.space.sample(s.n_samples, g), dtype=float)
     f, G = ev(U)
     feasible = G.min(axis=1) >= 0.0 if G.shape[1] else np.ones(len(f), dtype=bool)
@@ -294,7 +283,7 @@ def default_reference(problem: Any, rng: Any = None, *,
     ends: list[tuple[float, np.ndarray]] = []
     repaired = 0
     for i in starts:
-        res = _slsqp(ev, U[i].copy(), low, high, G.shape[1], s)
+        res = slsqp_from(ev, U[i].copy(), low, high, G.shape[1], s)
         statuses[str(res.message)] = statuses.get(str(res.message), 0) + 1
         x = np.clip(res.x, low, high)
         J, rep = _confirmed(best, problem, x, U[i], bool(feasible[i]))
@@ -305,7 +294,7 @@ def default_reference(problem: Any, rng: Any = None, *,
     if ends and s.local_top and s.local_rounds:
         ends.sort(key=lambda e: e[0])
         C = np.array([x for _, x in ends[: s.local_top]])
-        _zoom(best, C, problem.space, low, high, g,
+        local_zoom(best, C, problem.space, low, high, g,
               FamilyReferenceSettings(local_rounds=s.local_rounds,
                                       local_samples=s.local_samples,
                                       local_radius=s.local_radius))

@@ -152,8 +152,10 @@ def check_arguments(args: argparse.Namespace) -> RankChoice:
     horizon = MPCConfig().horizon
     for n in args.samples:
         check_samples_fit("--samples", check_positive_int("--samples", n), horizon)
-    check_samples_fit("--reference-samples",
-                      check_positive_int("--reference-samples", args.reference_samples), horizon)
+    if args.reference_samples is not None:
+        check_samples_fit("--reference-samples",
+                          check_positive_int("--reference-samples", args.reference_samples),
+                          horizon)
     if getattr(args, "sign_key", None) is not None:
         input_file("--sign-key", args.sign_key)
     check_execution_args(args)
@@ -213,11 +215,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--dense-check", type=float, default=0.1, metavar="FRACTION",
                    help="share of environments whose reference is checked by a 200000-point "
                    "dense search (default 0.1)")
-    p.add_argument("--reference-samples", type=int, default=2000,
-                   help="uniform samples of the reference search (default 2000, the paper's)")
-    p.add_argument("--top-k", type=int, default=5,
-                   help="most IPOPT refinements per environment, run only from local-search "
-                   "results still descending (default 5)")
+    p.add_argument("--reference", choices=("default", "sampled"), default="default",
+                   help="reference optimum of a --family: 'default' a constrained multistart "
+                   "on the explicit constraints (checked by an independent larger one), "
+                   "'sampled' the best samples polished by scipy (nmpc-gap <= 0.1); the arena "
+                   "has its own (CasADi/IPOPT)")
+    p.add_argument("--reference-samples", type=int, default=None,
+                   help="uniform samples of the reference search (default 2000, the paper's; "
+                   "4000 for the constrained multistart)")
+    p.add_argument("--top-k", type=int, default=None,
+                   help="arena: most IPOPT refinements per environment, run only from "
+                   "local-search results still descending (default 5); --reference sampled: "
+                   "polished starts (default 5)")
     p.add_argument("--sign-key", type=Path, default=None, metavar="FILE",
                    help="sign each certificate: an Ed25519 private key (PEM, DER or OpenSSH; "
                    "openssl genpkey -algorithm ed25519) or an HMAC-SHA256 key file "

@@ -124,9 +124,27 @@ def family_units_of(family: Any) -> str:
 
 
 def reference_from_args(args: argparse.Namespace, family: Any) -> Any:
-    """``--reference-samples`` / ``--top-k`` as the family's reference settings (the arena's
-    CasADi reference or the sampled default: samples, then the polished best ``top_k``)."""
+    """``--reference`` / ``--reference-samples`` / ``--top-k`` as the family's reference
+    settings: the arena's CasADi search; for another family the constrained multistart
+    (``default``) or the sampled search with its polished best ``top_k`` (``sampled``)."""
     from nmpc_gap.calibration.family_reference import FamilyReferenceSettings
+    from nmpc_gap.calibration.structured_reference import StructuredReferenceSettings
 
-    kind = getattr(family, "reference_settings_type", FamilyReferenceSettings)
-    return kind(n_samples=args.reference_samples, top_k=args.top_k)
+    kind = getattr(family, "reference_settings_type", None)
+    choice = getattr(args, "reference", "default")
+    if kind is not None:  # the family's own settings (the arena's CasADi search)
+        if choice != "default":
+            raise ValueError(f"--reference {choice}: family {family.name!r} has its own "
+                             "reference; use --reference-samples / --top-k")
+        given = {k: v for k, v in (("n_samples", args.reference_samples),
+                                   ("top_k", args.top_k)) if v is not None}
+        return kind(**given)
+    if choice == "sampled":
+        given = {k: v for k, v in (("n_samples", args.reference_samples),
+                                   ("top_k", args.top_k)) if v is not None}
+        return FamilyReferenceSettings(**given)
+    if args.top_k is not None:
+        raise ValueError("--top-k: the polished starts of --reference sampled (the default "
+                         "constrained multistart chooses its starts itself)")
+    return (StructuredReferenceSettings() if args.reference_samples is None
+            else StructuredReferenceSettings(n_samples=args.reference_samples))

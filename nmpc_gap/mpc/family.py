@@ -37,14 +37,12 @@ from nmpc_gap.mpc.certificate import (
     CertificateMismatchError,
     diff_configs,
 )
+from nmpc_gap.mpc.identity import PROBE_SEED, certified_fingerprint, step_differences
 
 __all__ = ["ARENA_FAMILY", "PROBE_SEED", "family_name", "identity_hash", "stated_configuration",
            "family_config", "family_units", "certified_config", "check_family",
            "check_attachable"]
 
-PROBE_SEED = 2**32 + 13
-"""Seed of the one probe instance read by :func:`stated_configuration` (never a calibration
-stream: those are ``SeedSequence(seed, spawn_key=(i, ...))``)."""
 PROBES = 3
 """Probe instances tried (seeds ``PROBE_SEED + j``) before recording no probed settings."""
 PROBED = ("horizon", "infeasible_cost")
@@ -121,6 +119,8 @@ def family_config(family: Any, n_samples: int, configuration: dict[str, Any] | N
         "mpc": {"n_samples": int(n_samples), **stated},
         "package_version": __version__,
     }
+    if getattr(family, "fingerprinted", True):
+        config["family"]["fingerprint"] = certified_fingerprint(family)
     units = family_units(family)
     if units is not None:
         config["units"] = units
@@ -187,14 +187,24 @@ def check_family(cert: CalibrationCertificate, family: Any, *, n_samples: int | 
 
 def check_attachable(cert: CalibrationCertificate, family: Any, *, n_samples: int,
                      horizon: int, infeasible_cost: float | None = None,
-                     configuration: dict[str, Any] | None = None) -> None:
+                     configuration: dict[str, Any] | None = None, model: Any = None) -> None:
     """What a controller's ``attach(cert, family=...)`` checks after loading: the family given
     (:func:`check_family` with the controller's ``n_samples`` / ``horizon`` /
-    ``infeasible_cost``), or, given none, that the certificate names no family of its own;
-    then, if given, the controller's whole ``configuration``."""
+    ``infeasible_cost``) and, given the controller's step ``model``, that its dynamics, cost,
+    constraints, policy and space are the ones the certificate's fingerprint records; or,
+    given no family, that the certificate names no family of its own; then, if given, the
+    controller's whole ``configuration``."""
     if family is not None:
         check_family(cert, family, n_samples=n_samples, horizon=horizon,
                      infeasible_cost=infeasible_cost)
+        recorded = cert.config.get("family", {}).get("fingerprint")
+        if model is not None and isinstance(recorded, dict):
+            diffs = step_differences(recorded, model)
+            if diffs:
+                raise CertificateMismatchError(
+                    "certificate was made for another step than this controller's: its "
+                    + ", ".join(diffs) + " differ from the family's certified problem "
+                    "(another model, cost, constraints or decision space): recalibrate")
     elif cert.records_family:
         raise CertificateMismatchError(
             f"certificate was made for family {cert.family!r}: attach it with that family, "

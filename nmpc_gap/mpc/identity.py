@@ -34,7 +34,8 @@ import numpy as np
 
 from nmpc_gap.mpc.callables import UserFunction
 
-__all__ = ["fingerprint_value", "callable_fingerprint", "space_fingerprint", "step_fingerprint",
+__all__ = ["PROBE_SEED", "STEP_PARTS", "certified_fingerprint", "step_differences",
+           "fingerprint_value", "callable_fingerprint", "space_fingerprint", "step_fingerprint",
            "controller_fingerprint", "family_fingerprint", "FINGERPRINT_VERSION"]
 
 FINGERPRINT_VERSION = 1
@@ -240,6 +241,50 @@ def space_fingerprint(space: Any) -> str:
     return fingerprint_value(space)
 
 
+PROBE_SEED = 2**32 + 13
+"""Seed of a family's probe instance (never a calibration stream: those are
+``SeedSequence(seed, spawn_key=(i, ...))``)."""
+
+STEP_PARTS = ("dynamics", "cost", "constraints", "policy", "tie_break", "space", "horizon",
+              "infeasible_cost")
+"""The parts of a step fingerprint a certificate records and ``attach`` compares."""
+
+
+def _short(value: Any) -> Any:
+    if isinstance(value, str) and len(value) == 64:
+        return value[:16]
+    if isinstance(value, list):
+        return [_short(v) for v in value]
+    return value
+
+
+def certified_fingerprint(family: Any) -> dict[str, Any]:
+    """What a family's certificate records of its code (``config["family"]["fingerprint"]``):
+    the first 16 hex digits of each :data:`STEP_PARTS` hash of a probe instance's step (or of
+    its ``cost`` and ``space``), of the family's class and state, and the Python version the
+    bytecode belongs to."""
+    fp = family_fingerprint(family)
+    step = fp.get("step")
+    out: dict[str, Any] = {"family": _short(fp["family"])}
+    if step is not None:
+        out.update({k: _short(step[k]) for k in STEP_PARTS})
+        out["python"] = step["python"]
+    else:
+        out.update({k: _short(v) for k, v in fp["problem"].items()})
+        out["python"] = f"{sys.version_info[0]}.{sys.version_info[1]}"
+    return out
+
+
+def step_differences(recorded: dict[str, Any], model: Any) -> list[str]:
+    """The :data:`STEP_PARTS` where a controller's step model differs from a certificate's
+    recorded fingerprint (empty: the same step)."""
+    mine = step_fingerprint(model)
+    if recorded.get("python") not in (None, mine["python"]):
+        return [f"python (certificate {recorded['python']}, here {mine['python']}: bytecode "
+                "fingerprints are Python-version specific)"]
+    return [k for k in STEP_PARTS if k in recorded and recorded[k] != _short(mine[k])]
+
+
 def _digest(parts: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True, separators=(",", ":")).encode()
                           ).hexdigest()
@@ -286,10 +331,8 @@ def family_fingerprint(family: Any, probe_seed: int | None = None) -> dict[str, 
     """What defines a family: its ``name``, the hash of ``identity()``, of its class (methods
     and fields: the scenario distribution's code) and of the family object's state, and the
     :func:`step_fingerprint` of one probe instance's model (``family.sample`` at
-    ``probe_seed``, default :data:`nmpc_gap.mpc.family.PROBE_SEED`) when the instance is a
+    ``probe_seed``, default :data:`PROBE_SEED`) when the instance is a
     step problem (else the hash of its ``cost`` and ``space``); ``"digest"`` hashes them."""
-    from nmpc_gap.mpc.family import PROBE_SEED
-
     ident = getattr(family, "identity", None)
     parts: dict[str, Any] = {
         "name": getattr(family, "name", None),

@@ -240,7 +240,8 @@ class SamplingMPC:
                                                  require_signature=require_signature)
         check_attachable(cert, family, n_samples=self.n_samples, horizon=self.horizon,
                          infeasible_cost=self.infeasible_cost,
-                         configuration=None if cert.records_family else self.configuration())
+                         configuration=None if cert.records_family else self.configuration(),
+                         model=self.model)
         self.certificate = cert
 
     # ------------------------------------------------------------------ solving

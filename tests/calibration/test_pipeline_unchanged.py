@@ -25,13 +25,19 @@ import pipeline_reference as ref
 import pytest
 
 from nmpc_gap._version import __version__
+from nmpc_gap.mpc.certificate import config_hash
 
 pytestmark = pytest.mark.golden
 RTOL, ATOL = 1e-9, 1e-12
 FIXTURE = json.loads(ref.FIXTURE.read_text())
-ADDED = {"reference.closed_loop": {"weighting": "episode"}}
+ANY = object()
+ADDED = {"reference.closed_loop": {"weighting": "episode"},
+         "config.family": {"fingerprint": ANY}}
 """Fields added on purpose after the recording (path in the content -> the added items, which
-must be exactly these): the closed-loop certificate now states how steps are weighted."""
+must be exactly these; ``ANY``: any value): the closed-loop certificate now states how steps
+are weighted, a family's certificate records its code's fingerprint (issue 24). Where an item
+was added to ``config``, the recorded ``config_hash`` must be the hash of the config without
+it."""
 
 
 def _without_added(content: dict) -> dict:
@@ -43,10 +49,12 @@ def _without_added(content: dict) -> dict:
             node = node.get(key, {})
         target = node.get(last)
         if isinstance(target, dict) and all(k in target for k in items):
-            assert {k: target[k] for k in items} == items, path
+            assert all(v is ANY or target[k] == v for k, v in items.items()), path
             for k in items:
                 target.pop(k)
             out.pop("digest", None)  # the digest covers the added fields
+            if path.startswith("config"):
+                out["config_hash"] = config_hash(out["config"])
     return out
 
 

@@ -16,12 +16,12 @@ from scipy import stats
 from strong_reference import strong_optimum
 
 from nmpc_gap import Box
+from nmpc_gap.calibration.checked_reference import StructuredReference
 from nmpc_gap.calibration.family_reference import FamilyReferenceSettings, family_reference
 from nmpc_gap.calibration.references import Reference, ReferenceResult
 from nmpc_gap.calibration.structured_reference import (
     SAMPLING_METHOD,
     STRUCTURED_METHOD,
-    StructuredReference,
     StructuredReferenceSettings,
     default_reference,
 )
