@@ -143,8 +143,6 @@ def reference_from_args(args: argparse.Namespace, family: Any) -> Any:
         given = {k: v for k, v in (("n_samples", args.reference_samples),
                                    ("top_k", args.top_k)) if v is not None}
         return FamilyReferenceSettings(**given)
-    if args.top_k is not None:
-        raise ValueError("--top-k: the polished starts of --reference sampled (the default "
-                         "constrained multistart chooses its starts itself)")
-    return (StructuredReferenceSettings() if args.reference_samples is None
-            else StructuredReferenceSettings(n_samples=args.reference_samples))
+    given = {k: v for k, v in (("n_samples", args.reference_samples),
+                               ("n_best", args.top_k)) if v is not None}
+    return StructuredReferenceSettings(**given)  # --top-k: its starts at the best samples

@@ -263,7 +263,16 @@ def certified_fingerprint(family: Any) -> dict[str, Any]:
     the first 16 hex digits of each :data:`STEP_PARTS` hash of a probe instance's step (or of
     its ``cost`` and ``space``), of the family's class and state, and the Python version the
     bytecode belongs to."""
-    fp = family_fingerprint(family)
+    fp = None
+    for j in range(3):  # a probe that raises is an environment's failure, not the family's
+        try:
+            fp = family_fingerprint(family, probe_seed=PROBE_SEED + j)
+            break
+        except Exception:  # noqa: BLE001 - recorded as "no probe"; the calibration fails it
+            continue
+    if fp is None:
+        return {"family": _short(fingerprint_value(family)), "probe": None,
+                "python": f"{sys.version_info[0]}.{sys.version_info[1]}"}
     step = fp.get("step")
     out: dict[str, Any] = {"family": _short(fp["family"])}
     if step is not None:

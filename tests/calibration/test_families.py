@@ -310,7 +310,8 @@ def test_cli_family(tmp_path, capsys):
 
     out = tmp_path / "cal"
     common = ["--environments", "4", "--samples", "20", "--epsilon", "0.3", "--out", str(out),
-              "--workers", "1", "--reference-samples", "200", "--top-k", "1",
+              "--workers", "1", "--reference", "sampled", "--reference-samples", "200",
+              "--top-k", "1",
               "--dense-check", "0", "--no-progress"]
     assert main(["calibrate", *common, "--family", "nmpc_gap.families:DoubleIntegratorObstacles"]
                 ) == 0
