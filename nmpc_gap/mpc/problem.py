@@ -23,7 +23,7 @@ import numpy as np
 from nmpc_gap.certify._validation import check_costs
 from nmpc_gap.certify.spaces import Space
 from nmpc_gap.mpc.callables import UserFunction, check_output, is_output
-from nmpc_gap.mpc.rollouts import rollout_bound, sequence_nu
+from nmpc_gap.mpc.rollouts import rollout_bound, sequence_nu, whole_rollout_bound
 
 __all__ = ["StepModel", "StepProblem"]
 
@@ -32,7 +32,8 @@ class StepModel:
     """The callables and settings shared by every step of one controller (validated once)."""
 
     __slots__ = ("dynamics", "cost", "constraints", "policy", "space", "space_fn", "tie_break",
-                 "horizon", "infeasible_cost", "nx", "nu", "nan_policy", "takes_params")
+                 "horizon", "infeasible_cost", "nx", "nu", "nan_policy", "takes_params",
+                 "whole")
 
     def __init__(
         self,
@@ -48,8 +49,15 @@ class StepModel:
         nx: int | None = None,
         nu: int | None = None,
         nan_policy: str = "raise",
+        rollout: Any = None,
     ) -> None:
-        self.dynamics = UserFunction("dynamics", dynamics)
+        if (dynamics is None) == (rollout is None):
+            raise TypeError("give exactly one of dynamics(X, U) (one model step) and "
+                            "rollout(x0, Z) (the whole horizon, e.g. MujocoRollout)")
+        if rollout is not None and policy is not None:
+            raise TypeError("rollout(x0, Z) reads Z as the control sequence; it takes no policy")
+        self.whole = None if rollout is None else UserFunction("rollout", rollout)
+        self.dynamics = None if dynamics is None else UserFunction("dynamics", dynamics)
         self.cost = UserFunction("cost", cost)
         if callable(constraints):
             constraints = (constraints,)
@@ -71,7 +79,7 @@ class StepModel:
         else:
             raise TypeError(f"space must be a Space (e.g. Box) or a callable space(x) -> Space, "
                             f"got {type(space).__name__}")
-        fns = (self.dynamics, self.cost, self.policy, self.tie_break, self.space_fn,
+        fns = (self.dynamics, self.whole, self.cost, self.policy, self.tie_break, self.space_fn,
                *self.constraints)
         self.takes_params = any(f is not None and f.takes_params for f in fns)
         """Whether any callable takes ``params`` (else passing params is a mistake)."""
@@ -144,6 +152,9 @@ class StepProblem:
     def rollout(self, Z: Any) -> np.ndarray:
         """Trajectories ``x_0 .. x_H`` of decisions ``Z`` (n, dz), ``(n, horizon + 1, nx)``."""
         m = self.model
+        if m.whole is not None:
+            return whole_rollout_bound(m.whole, self.x, self._decisions(Z), self.horizon,
+                                       self.params)
         return rollout_bound(m.dynamics, m.policy, self.x, self._decisions(Z), self.horizon,
                              self.params, m.nu)
 

@@ -16,7 +16,7 @@ import numpy as np
 from nmpc_gap.certify._validation import check_positive_int
 from nmpc_gap.mpc.callables import UserFunction, check_output, is_output
 
-__all__ = ["rollout", "rollout_bound", "sequence_nu"]
+__all__ = ["rollout", "rollout_bound", "whole_rollout_bound", "sequence_nu"]
 
 
 def sequence_nu(dz: int, horizon: int, nu: int | None = None) -> int:
@@ -82,6 +82,25 @@ def rollout_bound(
                                f" for X of shape {shape_x} and U of shape {U.shape}")
         buf[j + 1] = out
     traj = buf.transpose(1, 0, 2)
+    traj.setflags(write=False)
+    return traj
+
+
+def whole_rollout_bound(
+    whole: UserFunction, x0: np.ndarray, Z: np.ndarray, horizon: int, params: Any = None
+) -> np.ndarray:
+    """A whole-horizon rollout ``whole(x0, Z) -> traj`` (e.g. a
+    :class:`~nmpc_gap.mujoco.MujocoRollout`), its output checked to be ``(n, horizon + 1, nx)``.
+
+    The backend seam beside the one-step ``dynamics``: the engine rolls all ``n`` sequences
+    itself (in C, threaded); ``traj[:, 0]`` is ``x0``. Returned read-only.
+    """
+    n = Z.shape[0]
+    shape = (n, horizon + 1, x0.shape[0])
+    traj = whole(params, x0, Z)
+    if not is_output(traj, shape):
+        traj = check_output(traj, shape, whole.name,
+                            f" for x0 of shape {x0.shape} and Z of shape {Z.shape}")
     traj.setflags(write=False)
     return traj
 

@@ -36,6 +36,7 @@ from nmpc_gap.certify._validation import as_generator, check_positive_float, che
 from nmpc_gap.certify.percentile import PercentileResult, percentile_minimize
 from nmpc_gap.mpc.callables import UserFunction, check_output
 from nmpc_gap.mpc.certificate import CalibrationCertificate, KeySource, config_hash
+from nmpc_gap.mpc.control_sequence import control_sequence_space
 from nmpc_gap.mpc.family import check_attachable
 from nmpc_gap.mpc.problem import StepModel, StepProblem
 from nmpc_gap.mpc.solution import MPCSolution
@@ -51,14 +52,17 @@ class SamplingMPC:
 
     Parameters
     ----------
-    dynamics : callable
-        ``dynamics(X, U) -> X_next``: ``X`` (n, nx), ``U`` (n, nu); one model step.
+    dynamics : callable or None
+        ``dynamics(X, U) -> X_next``: ``X`` (n, nx), ``U`` (n, nu); one model step. None when
+        ``rollout`` is given.
     cost : callable
         ``cost(traj, Z) -> (n,)``: ``traj`` (n, horizon + 1, nx) is ``x_0 .. x_H``, ``Z`` (n, dz).
         Must be finite for every sample (infeasible ones too) and below ``infeasible_cost``.
     space : Space or callable
         The decision space of ``Z`` (e.g. :func:`control_sequence_space`), or ``space(x)``
-        returning it for state ``x`` (e.g. a box around the robot).
+        returning it for state ``x`` (e.g. a box around the robot). With a ``rollout`` that
+        has ``control_bounds()`` (a :class:`~nmpc_gap.mujoco.MujocoRollout`: the model's
+        ``actuator_ctrlrange``) it defaults to ``control_sequence_space(low, high, horizon)``.
     horizon : int
         ``H``, model steps per rollout.
     constraints : sequence of callables
@@ -80,6 +84,10 @@ class SamplingMPC:
         Default per-step data (see the module docstring).
     fallback : None, array_like (nu,) or callable
         The control when no sample is feasible; None: the safest sample's first control.
+    rollout : callable, optional
+        ``rollout(x0, Z) -> traj`` (n, horizon + 1, nx), the whole horizon in one call (e.g.
+        :class:`~nmpc_gap.mujoco.MujocoRollout`), instead of ``dynamics``; ``Z`` is the control
+        sequence (no ``policy``).
     tie_break : callable, optional
         ``tie_break(Z) -> (n,)``, the lowest wins among exactly tied costs.
     nan_policy : {"raise", "worst"}
@@ -117,9 +125,9 @@ class SamplingMPC:
 
     def __init__(
         self,
-        dynamics: Any,
-        cost: Any,
-        space: Any,
+        dynamics: Any = None,
+        cost: Any = None,
+        space: Any = None,
         *,
         horizon: int = 5,
         constraints: Any = (),
@@ -135,8 +143,11 @@ class SamplingMPC:
         nan_policy: str = "raise",
         identity: Any = None,
         certificate: Any = None,
+        rollout: Any = None,
     ) -> None:
         self.horizon = check_positive_int("horizon", horizon)
+        if space is None:
+            space = self._default_space(rollout)
         self.n_samples = check_positive_int("n_samples", n_samples)
         self.infeasible_cost = check_positive_float("infeasible_cost", infeasible_cost)
         if nan_policy not in ("raise", "worst"):
@@ -146,7 +157,7 @@ class SamplingMPC:
         self.model = StepModel(
             dynamics, cost, space, horizon=self.horizon, constraints=constraints, policy=policy,
             tie_break=tie_break, infeasible_cost=self.infeasible_cost, nan_policy=nan_policy,
-            **sizes,
+            rollout=rollout, **sizes,
         )
         self.params = params
         self.fallback = self._check_fallback(fallback)
@@ -166,6 +177,15 @@ class SamplingMPC:
         self.last_solution: MPCSolution | None = None
         if certificate is not None:
             self.attach(certificate)
+
+    def _default_space(self, rollout: Any) -> Any:
+        """``control_sequence_space`` of ``rollout.control_bounds()``; else an error."""
+        bounds = getattr(rollout, "control_bounds", None)
+        if not callable(bounds):
+            raise TypeError("space is required (e.g. control_sequence_space(low, high, horizon))"
+                            " unless rollout has control_bounds() (e.g. MujocoRollout)")
+        low, high = bounds()
+        return control_sequence_space(low, high, self.horizon)
 
     def _check_fallback(self, fallback: Any) -> Any:
         if fallback is None or callable(fallback):
@@ -274,5 +294,6 @@ class SamplingMPC:
 
     def __repr__(self) -> str:
         m = self.model
-        return (f"SamplingMPC({m.dynamics.name}, {m.cost.name}, horizon={self.horizon}, "
+        model = m.dynamics if m.dynamics is not None else m.whole
+        return (f"SamplingMPC({model.name}, {m.cost.name}, horizon={self.horizon}, "
                 f"n_samples={self.n_samples}, constraints={len(m.constraints)})")
