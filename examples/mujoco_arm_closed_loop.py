@@ -29,7 +29,8 @@ def main() -> None:
     for ep in range(args.episodes):
         x0, params = family.scenario(np.random.default_rng([args.seed, ep]))
         mpc = family.controller(300, rng=np.random.default_rng([args.seed, ep, 1]))
-        res = run_closed_loop(lambda x, p: mpc.solve(x, params=p).control, model, x0, params,
+        res = run_closed_loop(lambda x, p, mpc=mpc: mpc.solve(x, params=p).control, model, x0,
+                              params,
                               steps_per_control=family.steps_per_control,
                               record_frames=args.gif is not None and ep == 0)
         print(f"episode {ep}: reached={res.reached} contacts={res.max_contacts} "

@@ -1,4 +1,4 @@
-"""``nmpc-gap bench {core, mpc, calibration, env}``: speed measurements for BENCHMARKS.md."""
+"""``nmpc-gap bench {core, mpc, calibration, env, mujoco}``: speed measurements (BENCHMARKS.md)."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ TARGETS = {  # module with run(*, quick) -> dict and report(dict) -> Markdown
     "mpc": "nmpc_gap.bench.mpc",
     "calibration": "nmpc_gap.bench.calibration",
     "env": "nmpc_gap.bench.env",
+    "mujoco": "nmpc_gap.bench.mujoco",
 }
 
 

@@ -84,7 +84,9 @@ class ArmObstacleFamily:
     (either side) from the fingertip's bearing; the obstacle centre ``U(0.28, 0.45)`` m from
     the base at a bearing between the two, redrawn until the start arm is ``2 * margin`` and the
     target ``OBSTACLE_RADIUS + 0.05`` m clear of it.
-    ``nthread`` (threads of the rollout) is not part of the identity: it changes no result.
+    ``nthread`` (threads of the rollout) is not part of the identity: it changes no result;
+    nor are ``reference_samples`` / ``reference_starts``, the effort of :meth:`reference`
+    (they change the reference, not the problem or the controller a certificate is for).
     """
 
     horizon: int = 8
@@ -92,6 +94,8 @@ class ArmObstacleFamily:
     margin: float = 0.02
     infeasible_cost: float = 100.0
     nthread: int = field(default=1, compare=False)
+    reference_samples: int = 2000
+    reference_starts: int = 4
 
     name: ClassVar[str] = "mujoco-arm-obstacle"
     units: ClassVar[str] = "m"
@@ -102,6 +106,8 @@ class ArmObstacleFamily:
         check_positive_float("margin", self.margin)
         check_positive_float("infeasible_cost", self.infeasible_cost)
         check_positive_int("nthread", self.nthread, minimum=0)
+        check_positive_int("reference_samples", self.reference_samples)
+        check_positive_int("reference_starts", self.reference_starts, minimum=0)
 
     def rollout(self) -> MujocoRollout:
         """The rollout of the shipped model (one per process and setting, reused)."""
@@ -156,10 +162,12 @@ class ArmObstacleFamily:
         return self.controller().problem(x0, params=params)
 
     def reference(self, problem: StepProblem, rng: np.random.Generator) -> float:
-        """The constrained multistart reference (:func:`~nmpc_gap.mujoco.reference.constrained_reference`)."""
+        """The constrained multistart reference
+        (:func:`~nmpc_gap.mujoco.reference.constrained_reference`)."""
         from nmpc_gap.mujoco.reference import constrained_reference
 
-        return constrained_reference(problem, rng).value
+        return constrained_reference(problem, rng, n_samples=self.reference_samples,
+                                     starts=self.reference_starts).value
 
 
 _HASH: list[str] = []
