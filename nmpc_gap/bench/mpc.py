@@ -21,6 +21,10 @@ The states are those a closed-loop run of the percentile MPC meets (a few seeded
   parameters, its set-up timed apart from the steps; skipped with a note without the ``peers``
   extra) and pytorch_mppi (skipped with a note unless it and torch can be imported).
 
+* the MuJoCo peers (:func:`nmpc_gap.bench.mujoco.closed_loop_peers`: ours, MJPC's Predictive
+  Sampling rule and pytorch_mppi on the shipped arm family in closed loop, each answer
+  certified a posteriori), skipped with a note without the ``mujoco`` extra.
+
 Reported: median / p95 latency of each, the augmented cost ``J`` each achieves on the same
 states (every other solver's point re-scored with the controller's own ``J``; a point that
 violates the exact constraints scores 100), the fraction of such violations, each one's median
@@ -317,7 +321,22 @@ def run(*, quick: bool = False, n_episodes: int = 5, seed: int = 0) -> dict[str,
         }
     res["peers"] = others.results(default_ms)
     res["batched"] = batched.run(quick=quick, seed=seed)
+    res["mujoco"] = mujoco_peers(quick=quick, seed=seed)
     return res
+
+
+def mujoco_peers(*, quick: bool, seed: int) -> dict[str, Any]:
+    """The MuJoCo peers' rows (:func:`nmpc_gap.bench.mujoco.closed_loop_peers`), or a note
+    when the ``mujoco`` extra is not installed."""
+    import importlib.util
+
+    if importlib.util.find_spec("mujoco") is None:
+        return {"available": False,
+                "note": 'MuJoCo peers skipped: mujoco is not installed (pip install '
+                        '"nmpc-gap[mujoco]")'}
+    from nmpc_gap.bench.mujoco import closed_loop_peers
+
+    return {"available": True, **closed_loop_peers(quick=quick, seed=seed)}
 
 
 def report(res: dict[str, Any]) -> str:
@@ -381,9 +400,20 @@ def report(res: dict[str, Any]) -> str:
         f"{ip['better_than_percentile']:.1%} of states, median J difference "
         f"{ip['median_cost_difference']:+.4f} m.\n\n"
         + batched.report(res["batched"])
+        + _mujoco_report(res.get("mujoco"))
         + f"\nMachine: {m['cpu']}, {m['cores']} cores, "
         f"Python {m['python']}, numpy {m['numpy']}.\n"
     )
+
+
+def _mujoco_report(res: dict[str, Any] | None) -> str:
+    if res is None:
+        return ""
+    if not res["available"]:
+        return f"\n{res['note']}.\n"
+    from nmpc_gap.bench.mujoco import peers_report
+
+    return "\n" + peers_report(res)
 
 
 def _floor_report(floor: dict[str, Any] | None) -> str:

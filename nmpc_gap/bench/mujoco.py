@@ -46,14 +46,39 @@ def _reacher() -> str:
     return str(path)
 
 
-def rollout_speed(*, quick: bool = False, seed: int = 0, n: int = 300, horizon: int = 15
-                  ) -> dict[str, Any]:
+def _mujoco_test_xml() -> str:
+    """``TEST_XML`` of the ``mujoco`` wheel's own ``rollout_test.py`` (read with ``ast``, not
+    imported: it needs absl): a hinge pair with a box on a plane, a filter actuator and an
+    accelerometer."""
+    import ast
+
+    spec = importlib.util.find_spec("mujoco")
+    assert spec is not None and spec.origin is not None
+    path = Path(spec.origin).parent / "rollout_test.py"
+    if not path.is_file():
+        raise ValueError(f"the mujoco wheel ships no {path}")
+    for node in ast.parse(path.read_text()).body:
+        if (isinstance(node, ast.Assign) and isinstance(node.targets[0], ast.Name)
+                and node.targets[0].id == "TEST_XML"):
+            return str(ast.literal_eval(node.value))
+    raise ValueError(f"{path} has no TEST_XML")
+
+
+MODELS = {
+    "gymnasium/envs/mujoco/assets/reacher.xml (RK4, 0.01 s)": _reacher,
+    "mujoco/rollout_test.py TEST_XML (Euler, contact)": _mujoco_test_xml,
+}
+"""The models timed, none written here: one shipped in the gymnasium wheel, one in mujoco's."""
+
+
+def rollout_speed(*, quick: bool = False, seed: int = 0, n: int = 300, horizon: int = 15,
+                  model: str = next(iter(MODELS))) -> dict[str, Any]:
     """Median milliseconds of the Python loop, the rollout on 1 and 2 threads and the floor."""
     import mujoco
 
     from nmpc_gap.mujoco import FULLPHYSICS, MujocoRollout
 
-    path = _reacher()
+    path = MODELS[model]()
     r1, r2 = MujocoRollout(path, nthread=1), MujocoRollout(path, nthread=2)
     bare = MujocoRollout(path, nthread=0)
     m = r1.model
@@ -62,8 +87,9 @@ def rollout_speed(*, quick: bool = False, seed: int = 0, n: int = 300, horizon: 
     d.qpos[:] = rng.uniform(-0.5, 0.5, m.nq)
     mujoco.mj_forward(m, d)
     x0 = r1.initial_state(d)
-    Z = rng.uniform(np.tile(r1.ctrl_low, horizon), np.tile(r1.ctrl_high, horizon),
-                    (n, horizon * m.nu))
+    low = np.where(np.isfinite(r1.ctrl_low), r1.ctrl_low, -1.0)  # unlimited: [-1, 1]
+    high = np.where(np.isfinite(r1.ctrl_high), r1.ctrl_high, 1.0)
+    Z = rng.uniform(np.tile(low, horizon), np.tile(high, horizon), (n, horizon * m.nu))
     U = Z.reshape(n, horizon, m.nu)
     out = np.empty((n, horizon + 1, r1.nstate))
 
@@ -94,7 +120,7 @@ def rollout_speed(*, quick: bool = False, seed: int = 0, n: int = 300, horizon: 
     for r in (r1, r2, bare):
         r.close()
     return {
-        "model": "gymnasium/envs/mujoco/assets/reacher.xml", "n": n, "horizon": horizon,
+        "model": model, "n": n, "horizon": horizon,
         "repeats": repeats, "median_ms": med,
         "bare_step_us": med["bare_steps_1_thread"] * 1e3 / (n * horizon),
         "floor_2_threads_ms": floor,
@@ -108,28 +134,25 @@ def rollout_speed(*, quick: bool = False, seed: int = 0, n: int = 300, horizon: 
 def closed_loop_peers(*, quick: bool = False, seed: int = 0, n_samples: int = 300,
                       certify_every: int = 5, certify_samples: int = 1000) -> dict[str, Any]:
     """Every controller on the same arm episodes, MuJoCo as the robot (module docstring)."""
-    from nmpc_gap.bench.mujoco_peers import (
-        MPPIStep,
-        OursStep,
-        PredictiveSamplingStep,
-        mppi_available,
-    )
+    from nmpc_gap.bench import mujoco_peers as mp
     from nmpc_gap.certify.aposteriori import certify_solution
     from nmpc_gap.mujoco import ArmObstacleFamily
     from nmpc_gap.mujoco.closed_loop import run_closed_loop
 
     family = ArmObstacleFamily(nthread=2)
     model = family.rollout().model
-    n_episodes, max_controls = (2, 30) if quick else (6, 100)
+    n_episodes, max_controls = (1, 8) if quick else (6, 100)
+    if quick:
+        certify_every, certify_samples = 4, 200
     rows: dict[str, Any] = {}
-    classes: list[Any] = [OursStep, PredictiveSamplingStep]
+    classes: list[Any] = [mp.OursStep, mp.PredictiveSamplingStep]
     notes = []
-    if mppi_available():
-        classes.append(MPPIStep)
+    if mp.mppi_available():
+        classes.append(mp.MPPIStep)
     else:
         notes.append('pytorch_mppi: skipped, not installed (pip install torch==2.13.0, then '
-                     'pip install "nmpc-gap[peers]")')
-        rows[MPPIStep.name] = {"available": False}
+                     'pip install "nmpc-gap[peers]").')
+        rows[mp.MPPIStep.name] = {"available": False}
     certifier = family.controller(n_samples)
     for cls in classes:
         ctrl = cls(family, n_samples, seed)
@@ -206,18 +229,16 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
     import os
 
     load0 = os.getloadavg()
-    speed = rollout_speed(quick=quick, seed=seed)
+    speed = [rollout_speed(quick=quick, seed=seed, model=k) for k in MODELS]
     peers = closed_loop_peers(quick=quick, seed=seed)
     return {"rollout": speed, "peers": peers, "machine": machine_info(),
             "load_average": [list(load0), list(os.getloadavg())],
             "utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
 
-def report(res: dict[str, Any]) -> str:
-    """Markdown summary of :func:`run`."""
-    s = res["rollout"]
+def speed_report(s: dict[str, Any]) -> str:
+    """Markdown table of one :func:`rollout_speed`."""
     med = s["median_ms"]
-    m = res["machine"]
     rows = [["Python loop of mj_setState / mj_step / mj_getState", f"{med['python_loop']:.2f}",
              "1.00x"],
             ["MujocoRollout, 1 thread", f"{med['rollout_1_thread']:.2f}",
@@ -235,6 +256,14 @@ def report(res: dict[str, Any]) -> str:
         f"(target >= {SPEEDUP_TARGET}x: {'pass' if s['speedup_pass'] else 'fail'}), "
         f"{s['over_floor']:.2f}x the floor (target <= {FLOOR_TARGET}x: "
         f"{'pass' if s['floor_pass'] else 'fail'}).\n\n"
+    )
+
+
+def report(res: dict[str, Any]) -> str:
+    """Markdown summary of :func:`run`."""
+    m = res["machine"]
+    return (
+        "".join(speed_report(s) for s in res["rollout"])
         + peers_report(res["peers"])
         + f"\nMachine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy "
         f"{m['numpy']}; load average {res['load_average'][0][0]:.1f} at the start, "

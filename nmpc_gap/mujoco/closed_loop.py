@@ -104,11 +104,17 @@ def gl_available() -> tuple[bool, str]:
 
 def render_gif(model: mujoco.MjModel, x0: np.ndarray, params: dict[str, Any],
                frames_qpos: list[np.ndarray], path: str | os.PathLike[str], *,
-               every: int = 2, size: int = 320, fps: int = 25) -> Path:
+               every: int = 3, size: int = 240, fps: int = 33) -> Path:
     """Render ``frames_qpos`` (every ``every``-th) from above with ``mujoco.Renderer`` into a
     GIF at ``path`` (Pillow)."""
+    import copy
+
     from PIL import Image
 
+    model = copy.copy(model)  # drawn larger and brighter in the picture only
+    target = model.geom("target").id
+    model.geom_size[target, 0] = 0.03
+    model.geom_rgba[target] = [0.1, 0.9, 0.2, 1.0]
     data = mujoco.MjData(model)
     place_scene(model, data, x0, params)
     cam = mujoco.MjvCamera()
