@@ -26,6 +26,8 @@ from nmpc_gap.certify._validation import check_positive_int
 __all__ = ["MujocoRollout", "load_model", "FULLPHYSICS", "state_slices"]
 
 FULLPHYSICS = mujoco.mjtState.mjSTATE_FULLPHYSICS
+_INHERITED: list[Any] = []
+"""Pools a forked child inherited (kept alive: destroying one would join absent threads)."""
 _PARTS = ("TIME", "QPOS", "QVEL", "ACT", "HISTORY", "PLUGIN", "PLASTIC")
 """The components of ``mjSTATE_FULLPHYSICS``, in MuJoCo's (ascending bit) order."""
 
@@ -119,9 +121,16 @@ class MujocoRollout:
         self.ctrl_high = np.where(limited, m.actuator_ctrlrange[:, 1], np.inf)
         self.slices = state_slices(m)
         self._pool_threads = self.nthread if self.nthread > 1 else 0
-        self._data = [mujoco.MjData(m) for _ in range(max(1, self._pool_threads))]
-        self._pool: mj_rollout.Rollout | None = mj_rollout.Rollout(nthread=self._pool_threads)
+        self._pool: mj_rollout.Rollout | None = None
+        self._start()
         self.sensordata: np.ndarray | None = None
+
+    def _start(self) -> None:
+        """One MjData per thread and the pool, owned by this process (a forked child, whose
+        copy of the pool has no threads, starts its own on its first call)."""
+        self._data = [mujoco.MjData(self.model) for _ in range(max(1, self._pool_threads))]
+        self._pool = mj_rollout.Rollout(nthread=self._pool_threads)
+        self._pid = os.getpid()
 
     # ------------------------------------------------------------------ state
     def initial_state(self, data: mujoco.MjData | None = None) -> np.ndarray:
@@ -149,6 +158,9 @@ class MujocoRollout:
         (n, nstep, nu) from states ``X0`` (n, nstate)."""
         if self._pool is None:
             raise RuntimeError("MujocoRollout was closed")
+        if self._pid != os.getpid():
+            _INHERITED.append(self._pool)  # its threads are the parent's: never shut it down
+            self._start()
         n, nstep = U.shape[0], U.shape[1]
         state = np.empty((n, nstep, self.nstate))
         sensors = np.empty((n, nstep, self.nsensordata))

@@ -145,3 +145,25 @@ def test_import_nmpc_gap_does_not_import_mujoco():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
     assert out == ["False", "False"]
+
+
+_SHARED: list = []
+
+
+def _in_child(x0, Z):
+    return _SHARED[0](x0, Z)
+
+
+def test_a_forked_child_starts_its_own_pool():
+    import multiprocessing as mp
+
+    if "fork" not in mp.get_all_start_methods():
+        pytest.skip("no fork start method here")
+    r = MujocoRollout(arm_xml(), nthread=2)
+    x0 = r.initial_state()
+    Z = np.random.default_rng(2).uniform(-1, 1, (40, 8))
+    want = r(x0, Z)  # the parent's pool has run; the child inherits r by fork, no pickling
+    _SHARED[:] = [r]
+    with mp.get_context("fork").Pool(1) as pool:
+        got = pool.apply_async(_in_child, (x0, Z)).get(timeout=60)
+    assert np.abs(got - want).max() <= 1e-12
