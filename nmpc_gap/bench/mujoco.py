@@ -107,21 +107,24 @@ def rollout_speed(*, quick: bool = False, seed: int = 0, n: int = 300, horizon: 
            "rollout_2_threads": lambda: r2(x0, Z), "bare_steps_1_thread": lambda: bare(x0, long_z)}
     repeats = 5 if quick else 21
     times: dict[str, list[float]] = {k: [] for k in fns}
+    cpu: dict[str, list[float]] = {k: [] for k in fns}
     for _ in range(2):
         for f in fns.values():
             f()
     for _ in range(repeats):  # interleaved, so a burst of load hits every method alike
         for k, f in fns.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             f()
             times[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.process_time() - c0)
     med = {k: float(np.median(v) * 1e3) for k, v in times.items()}
+    med_cpu = {k: float(np.median(v) * 1e3) for k, v in cpu.items()}
     floor = med["bare_steps_1_thread"] / 2
     for r in (r1, r2, bare):
         r.close()
     return {
         "model": model, "n": n, "horizon": horizon,
-        "repeats": repeats, "median_ms": med,
+        "repeats": repeats, "median_ms": med, "median_cpu_ms": med_cpu,
         "bare_step_us": med["bare_steps_1_thread"] * 1e3 / (n * horizon),
         "floor_2_threads_ms": floor,
         "speedup_over_python": med["python_loop"] / med["rollout_2_threads"],
@@ -238,20 +241,26 @@ def run(*, quick: bool = False, seed: int = 0) -> dict[str, Any]:
 
 def speed_report(s: dict[str, Any]) -> str:
     """Markdown table of one :func:`rollout_speed`."""
-    med = s["median_ms"]
+    med, cpu = s["median_ms"], s.get("median_cpu_ms", {})
+
+    def c(k: str) -> str:
+        return f"{cpu[k]:.2f}" if k in cpu else "-"
+
     rows = [["Python loop of mj_setState / mj_step / mj_getState", f"{med['python_loop']:.2f}",
-             "1.00x"],
+             "1.00x", c("python_loop")],
             ["MujocoRollout, 1 thread", f"{med['rollout_1_thread']:.2f}",
-             f"{med['python_loop'] / med['rollout_1_thread']:.2f}x"],
+             f"{med['python_loop'] / med['rollout_1_thread']:.2f}x", c("rollout_1_thread")],
             ["MujocoRollout, 2 threads", f"{med['rollout_2_threads']:.2f}",
-             f"{s['speedup_over_python']:.2f}x"],
+             f"{s['speedup_over_python']:.2f}x", c("rollout_2_threads")],
             [f"floor: {s['n'] * s['horizon']} bare mj_step ({s['bare_step_us']:.2f} us in C) / "
              "2 threads", f"{s['floor_2_threads_ms']:.2f}",
-             f"{med['python_loop'] / s['floor_2_threads_ms']:.2f}x"]]
+             f"{med['python_loop'] / s['floor_2_threads_ms']:.2f}x",
+             f"{cpu['bare_steps_1_thread']:.2f} (1 thread)" if cpu else "-"]]
     return (
         f"MuJoCo rollouts of {s['n']} sequences x {s['horizon']} steps on `{s['model']}` "
         f"(medians of {s['repeats']} interleaved repeats):\n\n"
-        + markdown_table(["method", "median (ms)", "speed-up over the Python loop"], rows)
+        + markdown_table(["method", "median wall (ms)", "speed-up over the Python loop",
+                          "median CPU (ms, all threads)"], rows)
         + f"\n\nMujocoRollout on 2 threads: {s['speedup_over_python']:.2f}x the Python loop "
         f"(target >= {SPEEDUP_TARGET}x: {'pass' if s['speedup_pass'] else 'fail'}), "
         f"{s['over_floor']:.2f}x the floor (target <= {FLOOR_TARGET}x: "
