@@ -166,8 +166,11 @@ class ArmObstacleFamily:
         (:func:`~nmpc_gap.mujoco.reference.constrained_reference`)."""
         from nmpc_gap.mujoco.reference import constrained_reference
 
-        return constrained_reference(problem, rng, n_samples=self.reference_samples,
-                                     starts=self.reference_starts).value
+        p = problem.params
+        return constrained_reference(
+            problem, rng, n_samples=self.reference_samples, starts=self.reference_starts,
+            cost=lambda tr, Z: to_target(tr, Z, p),
+            constraints=[lambda tr, Z: clear_of_obstacle(tr, Z, p)]).value
 
 
 _HASH: list[str] = []

@@ -27,20 +27,22 @@ __all__ = ["ReferenceTracker", "constrained_reference"]
 class ReferenceTracker:
     """Raw cost and per-step constraints of a step problem, keeping the best feasible point."""
 
-    def __init__(self, problem: Any) -> None:
+    def __init__(self, problem: Any, cost: Any = None, constraints: Any = None) -> None:
         self.problem = problem
+        m = problem.model  # the controller's own callables unless given
+        self.cost = cost if cost is not None else (lambda tr, Z: m.cost(problem.params, tr, Z))
+        self.constraints = (list(constraints) if constraints is not None else
+                            [lambda tr, Z, h=h: h(problem.params, tr, Z) for h in m.constraints])
         self.value, self.x, self.n = float(problem.infeasible_cost), None, 0
         self._key: bytes | None = None
         self._out: tuple[np.ndarray, np.ndarray] | None = None
 
     def evaluate(self, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(raw cost (n,), constraint values (n, m))`` of decisions ``Z`` (n, dz)."""
-        p = self.problem
-        m = p.model
-        traj = p.rollout(Z)
-        raw = np.asarray(m.cost(p.params, traj, Z), dtype=float)
-        cons = [np.asarray(h(p.params, traj, Z), dtype=float).reshape(Z.shape[0], -1)
-                for h in m.constraints]
+        traj = self.problem.rollout(Z)
+        raw = np.asarray(self.cost(traj, Z), dtype=float)
+        cons = [np.asarray(h(traj, Z), dtype=float).reshape(Z.shape[0], -1)
+                for h in self.constraints]
         G = np.concatenate(cons, axis=1) if cons else np.zeros((Z.shape[0], 0))
         self.n += Z.shape[0]
         feasible = (G >= 0.0).all(axis=1)
@@ -72,14 +74,18 @@ class _Settings:
 
 
 def constrained_reference(problem: Any, rng: np.random.Generator, *, n_samples: int = 2000,
-                          starts: int = 4, max_iter: int = 60, step: float = 1e-6
-                          ) -> ReferenceResult:
-    """The reference optimum of a control-sequence ``problem`` over a Box (module docstring)."""
+                          starts: int = 4, max_iter: int = 60, step: float = 1e-6,
+                          cost: Any = None, constraints: Any = None) -> ReferenceResult:
+    """The reference optimum of a control-sequence ``problem`` over a Box (module docstring).
+
+    ``problem`` needs ``rollout(Z)``, ``space`` (a Box) and ``infeasible_cost``; ``cost(traj,
+    Z)`` and ``constraints`` (each ``h(traj, Z)``) default to the controller's own (a
+    :class:`~nmpc_gap.mpc.problem.StepProblem`'s, with its ``params``)."""
     s = _Settings(n_samples, starts, max_iter, step)
     space = problem.space
     low, high = np.asarray(space.low, dtype=float), np.asarray(space.high, dtype=float)
     h = s.step * (high - low)
-    best = ReferenceTracker(problem)
+    best = ReferenceTracker(problem, cost, constraints)
     U = np.asarray(space.sample(s.n_samples, rng), dtype=float)
     raw, G = best.evaluate(U)
     sample_value = best.value
