@@ -28,6 +28,7 @@ def test_peers_side_by_side_and_a_missing_peer_is_a_note(monkeypatch):
     assert "pytorch_mppi: skipped" in md and f"| {mujoco_peers.MPPIStep.name} | - |" in md
     assert f"| {mujoco_peers.OursStep.name} | {rows[mujoco_peers.OursStep.name]['median_ms']:.1f}" \
         in md
+    assert md in bench_mpc._mujoco_report({"available": True, **res})  # bench mpc's rows
 
 
 def test_bench_mpc_says_why_without_mujoco(monkeypatch):
