@@ -93,7 +93,7 @@ def whole_rollout_bound(
     :class:`~nmpc_gap.mujoco.MujocoRollout`), its output checked to be ``(n, horizon + 1, nx)``.
 
     The backend seam beside the one-step ``dynamics``: the engine rolls all ``n`` sequences
-    itself (in C, threaded); ``traj[:, 0]`` is ``x0``. Returned read-only.
+    itself (in C, threaded); ``traj[:, 0]`` is ``x0``. Returned as a read-only view.
     """
     n = Z.shape[0]
     shape = (n, horizon + 1, x0.shape[0])
@@ -101,6 +101,7 @@ def whole_rollout_bound(
     if not is_output(traj, shape):
         traj = check_output(traj, shape, whole.name,
                             f" for x0 of shape {x0.shape} and Z of shape {Z.shape}")
+    traj = traj.view()  # read-only for the cost and constraints; the engine's buffer stays its own
     traj.setflags(write=False)
     return traj
 
