@@ -21,7 +21,7 @@ from scipy.optimize import minimize
 
 from nmpc_gap.calibration.references import ReferenceResult
 
-__all__ = ["ReferenceTracker", "constrained_reference"]
+__all__ = ["ConstrainedReference", "ReferenceTracker", "constrained_reference"]
 
 
 class ReferenceTracker:
@@ -123,3 +123,19 @@ def constrained_reference(problem: Any, rng: np.random.Generator, *, n_samples: 
     return ReferenceResult(value=value, x=best.x, source=source,
                            figures={"best_sample": sample_value, "n_evaluations": best.n,
                                     "slsqp_status": statuses})
+
+
+@dataclass(frozen=True)
+class ConstrainedReference:
+    """:func:`constrained_reference` as a reference object of the reference protocol
+    (:class:`~nmpc_gap.calibration.references.Reference`: ``optimum(problem, rng) ->
+    ReferenceResult``), for ``calibrate(..., reference=...)``."""
+
+    n_samples: int = 2000
+    starts: int = 4
+    max_iter: int = 60
+    step: float = 1e-6
+
+    def optimum(self, problem: Any, rng: np.random.Generator) -> ReferenceResult:
+        return constrained_reference(problem, rng, n_samples=self.n_samples, starts=self.starts,
+                                     max_iter=self.max_iter, step=self.step)

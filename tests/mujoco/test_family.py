@@ -45,6 +45,12 @@ def test_reference_is_attained_and_beats_its_samples():
     assert prob.cost(ref.x[None])[0] == pytest.approx(ref.value, abs=1e-12)
     assert prob.feasible(ref.x[None])[0]
     assert ref.value < ref.figures["best_sample"] - 1e-3
+    from nmpc_gap.calibration.references import Reference
+    from nmpc_gap.mujoco.reference import ConstrainedReference
+
+    obj = ConstrainedReference(n_samples=200, starts=1, max_iter=15)
+    assert isinstance(obj, Reference)
+    assert obj.optimum(prob, np.random.default_rng(4)).value == ref.value  # same search
 
 
 def test_calibrate_and_attach_through_the_family_path():
