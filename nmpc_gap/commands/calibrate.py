@@ -225,8 +225,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "4000 for the constrained multistart)")
     p.add_argument("--top-k", type=int, default=None,
                    help="arena: most IPOPT refinements per environment, run only from "
-                   "local-search results still descending (default 5); a --family: the starts at the "
-                   "best distinct samples (default 8; --reference sampled: 5)")
+                   "local-search results still descending (default 5); a --family: the starts "
+                   "at the best distinct samples (default 8; --reference sampled: 5)")
     p.add_argument("--sign-key", type=Path, default=None, metavar="FILE",
                    help="sign each certificate: an Ed25519 private key (PEM, DER or OpenSSH; "
                    "openssl genpkey -algorithm ed25519) or an HMAC-SHA256 key file "
