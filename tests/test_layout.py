@@ -3,8 +3,10 @@
 - ``nmpc_gap.certify`` imports nothing of the package outside itself, and only numpy, scipy and
   the standard library from outside;
 - no import cycle between the package's modules (imports inside functions count too);
-- arrows point down only: commands / experiments / bench -> calibration -> envs -> arena -> mpc
-  -> certify (a module may import its own layer or a lower one);
+- arrows point down only: commands / experiments / bench -> calibration, mujoco -> envs ->
+  arena -> mpc -> certify (a module may import its own layer or a lower one; ``mujoco``, the
+  optional MuJoCo robot, sits beside calibration because its family's reference implements
+  calibration's reference protocol);
 - no module over 600 lines.
 """
 
@@ -28,7 +30,7 @@ LAYERS = {
     "nmpc_gap.mpc": 1,
     "nmpc_gap.arena": 2, "nmpc_gap.families": 2,
     "nmpc_gap.envs": 3,
-    "nmpc_gap.calibration": 4,
+    "nmpc_gap.calibration": 4, "nmpc_gap.mujoco": 4,
     "nmpc_gap.experiments": 5, "nmpc_gap.bench": 5, "nmpc_gap.commands": 5,
     "nmpc_gap.__main__": 5,
 }

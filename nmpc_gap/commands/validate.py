@@ -50,6 +50,15 @@ def environments(args: argparse.Namespace, family: Any) -> int:
     return PAPER_ENVIRONMENTS if family is None else FAMILY_ENVIRONMENTS
 
 
+def validation_reference(args: argparse.Namespace) -> Any:
+    """``--reference``: None (the calibration's own) or the independent strong search."""
+    if getattr(args, "reference", "calibration") == "calibration":
+        return None
+    from nmpc_gap.calibration.checked_reference import StrongReference
+
+    return StrongReference()
+
+
 def paper_scale_hint(args: argparse.Namespace, n: int) -> str:
     """One line: the command of the paper-scale validation, with an estimate of its time from
     the first certificate's calibration timing (which includes the dense check: an upper
@@ -95,6 +104,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="output directory (default: the first certificate's directory)")
     p.add_argument("--dense-check", type=float, default=0.0, metavar="FRACTION",
                    help="share of environments whose reference gets the dense check (0)")
+    p.add_argument("--reference", choices=("calibration", "strong"), default="calibration",
+                   help="reference optimum of the validation gaps: 'calibration' the "
+                   "certificate's own (checks the sampling, not the reference), 'strong' an "
+                   "independent larger constrained multistart (also checks the reference: a "
+                   "certificate whose reference misses optima is refuted)")
     p.add_argument("--verify-key", type=Path, default=None, metavar="FILE",
                    help="key that must verify each certificate's signature: an Ed25519 public "
                    "key (PEM, DER or OpenSSH) or the HMAC key file (an unsigned certificate "
@@ -153,6 +167,7 @@ def _run(args: argparse.Namespace, n_environments: int, key: Any, family: Any, o
         batch_size=args.batch_size,
         verify_key=key,
         family=family,
+        reference=validation_reference(args),
     )
     wall = time.perf_counter() - t0
     ok = True
