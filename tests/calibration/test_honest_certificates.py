@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from test_families import QUICK, Integrator
 
 from nmpc_gap.calibration import (
     FamilyReferenceSettings,
@@ -15,8 +16,6 @@ from nmpc_gap.calibration import (
 from nmpc_gap.calibration.spec import DenseCheckSettings
 from nmpc_gap.families import Doorway
 from nmpc_gap.mpc.certificate import CertificateMismatchError
-
-from test_families import QUICK, Integrator
 
 
 @pytest.mark.slow
@@ -39,9 +38,9 @@ class OtherDynamics(Integrator):
     """The same name and identity(), another model: x' = x + 0.2 u."""
 
     def controller(self, n_samples, rng=None):
-        from nmpc_gap import SamplingMPC, control_sequence_space
-
         from test_families import integrator_cost
+
+        from nmpc_gap import SamplingMPC, control_sequence_space
 
         return SamplingMPC(lambda X, U: X + 0.2 * U, integrator_cost,
                            control_sequence_space([-1.0], [1.0], self.horizon),
