@@ -133,6 +133,8 @@ class ArenaFamily:
     """Its problems are the package's own code, bound by the controller's configuration and the
     package version (no code fingerprint)."""
     is_the_papers: ClassVar[bool] = True
+    validation_environments: ClassVar[int] = 50_000
+    """``nmpc-gap validate``'s default size: the paper's (Fig. 4)."""
     """The paper's problem (its rank-1 certificate is "the paper's")."""
 
     def __post_init__(self) -> None:

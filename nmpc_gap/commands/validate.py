@@ -42,12 +42,14 @@ already show."""
 
 
 def environments(args: argparse.Namespace, family: Any) -> int:
-    """``--environments``, or the default for the arena / a family (checked, naming the flag)."""
+    """``--environments``, or the certified family's default (``validation_environments``: the
+    arena's is the paper's :data:`PAPER_ENVIRONMENTS`; else :data:`FAMILY_ENVIRONMENTS`),
+    checked, naming the flag."""
     from nmpc_gap.certify._validation import check_positive_int
 
     if args.environments is not None:
         return check_positive_int("--environments", args.environments)
-    return PAPER_ENVIRONMENTS if family is None else FAMILY_ENVIRONMENTS
+    return int(getattr(family, "validation_environments", FAMILY_ENVIRONMENTS))
 
 
 def validation_reference(args: argparse.Namespace) -> Any:
@@ -136,15 +138,17 @@ def run(args: argparse.Namespace) -> int:
         check_seed("--seed", args.seed)
     key = None if args.verify_key is None else key_arg("--verify-key", args.verify_key)
     family = checked_family(args, load=family_from_args)
-    n_environments = environments(args, family)
-    check_count_fits("--environments", n_environments,
-                     ENVIRONMENT_BYTES * len(args.certificates))
-    out = output_dir("--out", args.out if args.out is not None else args.certificates[0].parent)
+    from nmpc_gap.calibration.validation import certificate_family
     from nmpc_gap.mpc.certificate import CalibrationCertificate
 
-    for cert in args.certificates:  # every check (and the signature) before --out is touched
-        CalibrationCertificate.from_json(cert, verify_key=key)
-    if args.environments is None and family is not None:
+    out = output_dir("--out", args.out if args.out is not None else args.certificates[0].parent)
+    loaded = [CalibrationCertificate.from_json(cert, verify_key=key)  # every check first
+              for cert in args.certificates]
+    certified = certificate_family(loaded[0], family)  # the family, or the certificate's arena
+    n_environments = environments(args, certified)
+    check_count_fits("--environments", n_environments,
+                     ENVIRONMENT_BYTES * len(args.certificates))
+    if args.environments is None and not getattr(certified, "is_the_papers", False):
         print(paper_scale_hint(args, n_environments), file=sys.stderr)
     with execution_workers(args) as workers, output_lock("--out", out), \
             sigterm_as_interrupt():

@@ -142,7 +142,9 @@ def test_run_estimate_arithmetic():
 
 def test_validate_default_size_for_a_family_and_the_paper_scale_command(tmp_path):
     ns = argparse.Namespace(environments=None)
-    assert environments(ns, None) == PAPER_ENVIRONMENTS == 50_000
+    from nmpc_gap.calibration import ArenaFamily
+
+    assert environments(ns, ArenaFamily()) == PAPER_ENVIRONMENTS == 50_000  # the certified one
     assert environments(ns, object()) == FAMILY_ENVIRONMENTS == 1000
     assert environments(argparse.Namespace(environments=7), object()) == 7
     cert = tmp_path / "certificate_np20.json"
