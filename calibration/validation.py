@@ -38,7 +38,7 @@ from nmpc_gap.calibration.driver import execute
 from nmpc_gap.calibration.family import FamilySpec
 from nmpc_gap.calibration.files import savez_atomic, write_text_atomic
 from nmpc_gap.calibration.options import VALIDATION_DEFAULTS, ValidationOptions, split_options
-from nmpc_gap.calibration.spec import DenseCheckSettings, RunSpec, as_reference
+from nmpc_gap.calibration.spec import DenseCheckSettings, RunSpec, as_reference, reference_method
 from nmpc_gap.certify._validation import check_positive_int, check_probability
 from nmpc_gap.certify.binomial import clopper_pearson
 from nmpc_gap.certify.records import CertificateError, to_jsonable
@@ -225,6 +225,12 @@ def spec_from_certificates(
         except (KeyError, TypeError, ValueError) as exc:
             raise CertificateError(f"certificate has no usable reference settings ({exc}); it "
                                    "was not produced by nmpc_gap.calibration.calibrate") from None
+        recorded = first.reference.get("method")
+        if recorded is not None and recorded != reference_method(reference):
+            raise CertificateError(
+                f"the calibration's reference ({recorded!r:.80}) cannot be rebuilt from the "
+                "certificate's settings: pass it, validate(..., reference=...), or a stronger "
+                "one (StrongReference(), --reference strong)")
     spec = RunSpec(
         n_environments=check_positive_int("n_environments", n_environments),
         n_samples=tuple(int(c.n_samples) for c in certificates),

@@ -237,3 +237,15 @@ def test_time_weighted_closed_loop_states_are_recorded(fast_kwargs):
     assert "attempts" not in episode.records[0]
     with pytest.raises(ValueError, match="weighting"):
         ClosedLoopSettings(weighting="steps")
+
+
+def test_validation_refuses_a_reference_it_cannot_rebuild():
+    from nmpc_gap.certify.records import CertificateError
+
+    cert = calibrate(4, 30, 0.3, family=Integrator(), reference=ExactIntegratorReference(),
+                     seed=3, dense_check=0.0, progress=False)
+    with pytest.raises(CertificateError, match="cannot be rebuilt"):
+        validate(cert, 2, family=Integrator(), progress=False)
+    res = validate(cert, 2, family=Integrator(), progress=False,
+                   reference=ExactIntegratorReference())
+    assert res.n_environments == 2
