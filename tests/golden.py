@@ -91,3 +91,19 @@ def index_flips(got: Any, want: Any, costs: Any, *, rtol: float,
     a, b = costs[rows, got[rows]], costs[rows, want[rows]]
     tie = (a != b) & close_mask(a, b, rtol=rtol, atol=atol)
     return rows[~tie], rows[tie]
+
+
+def assert_steps_close(got: dict[str, Any], want: dict[str, Any], *, rtol: float, atol: float,
+                       max_near_ties: int, what: str) -> None:
+    """Recorded MPC steps (``samples``, ``costs``, ``feasible``, ``index``, ``control``):
+    floats within the tolerance, the chosen index exact except at most ``max_near_ties`` near
+    ties (:func:`index_flips`), the control compared where the index is the same."""
+    for key in ("samples", "costs", "feasible"):
+        assert_close(got[key], want[key], rtol=rtol, atol=atol, what=f"{what}: {key}")
+    changed, ties = index_flips(got["index"], want["index"], want["costs"], rtol=rtol,
+                                atol=atol)
+    assert changed.size == 0, f"{what}: {changed.size} chosen indices differ, {changed[:5]}"
+    assert ties.size <= max_near_ties, f"{what}: {ties.size} near ties flipped"
+    same = got["index"] == want["index"]
+    assert_close(got["control"][same], want["control"][same], rtol=rtol, atol=atol,
+                 what=f"{what}: control")

@@ -163,16 +163,12 @@ def check_arguments(args: argparse.Namespace) -> RankChoice:
 
 
 def checked_family(args: argparse.Namespace, load: Any = calibration_family) -> Any:
-    """``load(args)`` (the family of ``--family``), with any error of the family's code (a
-    SyntaxError or exception on import, a factory or ``identity()`` / ``configuration()`` that
-    raises) as one ValueError naming ``--family``, before anything runs."""
+    """``load(args)`` (the family of ``--family``, whose loader already runs its
+    ``identity()``, ``configuration()`` and ``units``), with any error of the family's code
+    that escapes it (e.g. a ``SystemExit``) as one ValueError naming ``--family``, before
+    anything runs."""
     try:
         family = load(args)
-        if family is not None:
-            from nmpc_gap.mpc.family import identity_hash, stated_configuration
-
-            identity_hash(family)
-            stated_configuration(family)
     except (KeyboardInterrupt, MemoryError):
         raise
     except BaseException as exc:  # noqa: BLE001 - the family's own code: reported by name

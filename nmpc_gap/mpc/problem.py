@@ -168,17 +168,23 @@ class StepProblem:
         Z = self._decisions(Z)
         n = Z.shape[0]
         traj = self.rollout(Z)
-        m, p = self.model, self.params
-        raw = m.cost(p, traj, Z)
-        if not is_output(raw, (n,)):
-            raw = check_output(raw, (n,), m.cost.name,
-                               f" for traj of shape {traj.shape} and Z of shape {Z.shape}")
-        raw = check_costs(raw, n, nan_policy=m.nan_policy, name=m.cost.name)
+        m = self.model
+        raw = self._user_cost(traj, Z)
         margin = np.full(n, np.inf) if not m.constraints else None
         for h in m.constraints:
             v = self._constraint(h, traj, Z)
             margin = v if margin is None else np.minimum(margin, v)
         return raw, margin
+
+    def _user_cost(self, traj: np.ndarray, Z: np.ndarray) -> np.ndarray:
+        """The user's cost of the rollouts ``traj`` of ``Z``, checked: shape ``(n,)``, and
+        non-finite values as ``nan_policy`` says."""
+        m, n = self.model, Z.shape[0]
+        raw = m.cost(self.params, traj, Z)
+        if not is_output(raw, (n,)):
+            raw = check_output(raw, (n,), m.cost.name,
+                               f" for traj of shape {traj.shape} and Z of shape {Z.shape}")
+        return check_costs(raw, n, nan_policy=m.nan_policy, name=m.cost.name)
 
     def _constraint(self, h: UserFunction, traj: np.ndarray, Z: np.ndarray) -> np.ndarray:
         n, H = Z.shape[0], self.horizon
@@ -203,13 +209,8 @@ class StepProblem:
         Z = self._decisions(Z)
         n = Z.shape[0]
         traj = self.rollout(Z)
-        m, p = self.model, self.params
-        raw = m.cost(p, traj, Z)
-        if not is_output(raw, (n,)):
-            raw = check_output(raw, (n,), m.cost.name,
-                               f" for traj of shape {traj.shape} and Z of shape {Z.shape}")
-        raw = check_costs(raw, n, nan_policy=m.nan_policy, name=m.cost.name)
-        cols = [self._constraint_columns(h, traj, Z) for h in m.constraints]
+        raw = self._user_cost(traj, Z)
+        cols = [self._constraint_columns(h, traj, Z) for h in self.model.constraints]
         G = np.concatenate(cols, axis=1) if cols else np.empty((n, 0))
         return raw, G
 

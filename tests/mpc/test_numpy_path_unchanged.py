@@ -42,7 +42,7 @@ from nmpc_gap.certify.spaces import Annulus
 
 if __name__ == "__main__":  # run as a script: golden.py sits in tests/
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from golden import assert_close, index_flips  # noqa: E402
+from golden import assert_close, assert_steps_close  # noqa: E402
 
 pytestmark = pytest.mark.golden
 
@@ -180,15 +180,8 @@ def test_numpy_path_reproduces_the_recorded_values(name, now, recorded):
         return
     got = {k.split("/")[1]: now[k] for k in keys}
     want = {k.split("/")[1]: recorded[k] for k in keys}
-    for key in ("samples", "costs", "feasible"):
-        assert_close(got[key], want[key], rtol=STEP_RTOL, atol=STEP_ATOL, what=f"{name}/{key}")
-    changed, ties = index_flips(got["index"], want["index"], want["costs"],
-                                rtol=STEP_RTOL, atol=STEP_ATOL)
-    assert changed.size == 0, f"{name}: chosen index differs at steps {changed[:5]}"
-    assert ties.size <= MAX_NEAR_TIES, f"{name}: {ties.size} near ties flipped"
-    same = got["index"] == want["index"]
-    assert_close(got["control"][same], want["control"][same], rtol=STEP_RTOL, atol=STEP_ATOL,
-                 what=f"{name}/control")
+    assert_steps_close(got, want, rtol=STEP_RTOL, atol=STEP_ATOL,
+                       max_near_ties=MAX_NEAR_TIES, what=name)
 
 
 if __name__ == "__main__":  # re-record (only from the code the values describe)

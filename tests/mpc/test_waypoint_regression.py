@@ -33,7 +33,7 @@ from nmpc_gap.arena.waypoint import numba_kernels
 
 if __name__ == "__main__":  # run as a script: golden.py sits in tests/
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from golden import assert_close, index_flips  # noqa: E402
+from golden import assert_steps_close  # noqa: E402
 
 pytestmark = pytest.mark.golden
 
@@ -101,15 +101,8 @@ def test_steps_equal_the_recorded_0_1_steps(kernel):
     got = record(kernel)
     assert sorted(got) == sorted(expected)
     assert len(got["index"]) == len(expected["index"]) == 320
-    for key in ("samples", "costs", "feasible"):
-        assert_close(got[key], expected[key], rtol=RTOL, atol=ATOL, what=f"{kernel}: {key}")
-    changed, ties = index_flips(got["index"], expected["index"], expected["costs"],
-                                rtol=RTOL, atol=ATOL)
-    assert changed.size == 0, f"{kernel}: {changed.size} chosen indices differ, {changed[:5]}"
-    assert ties.size <= MAX_NEAR_TIES, f"{kernel}: {ties.size} near ties flipped"
-    same = got["index"] == expected["index"]
-    assert_close(got["control"][same], expected["control"][same], rtol=RTOL, atol=ATOL,
-                 what=f"{kernel}: control")
+    assert_steps_close(got, expected, rtol=RTOL, atol=ATOL, max_near_ties=MAX_NEAR_TIES,
+                       what=kernel)
 
 
 def test_the_recorded_steps_cover_the_hard_cases():
